@@ -1,0 +1,43 @@
+cmake_minimum_required(VERSION 3.25)
+project(plugflow VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(PLUGFLOW_NATIVE "Compile with -march=native (not portable to other CPUs)" OFF)
+option(PLUGFLOW_TESTS "Build the test suite" ON)
+
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow)
+if(PLUGFLOW_NATIVE)
+  add_compile_options(-march=native)
+endif()
+
+find_package(OpenMP REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(cereal REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json REQUIRED)
+
+# Build stamp written into logs and checkpoints.
+execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+                OUTPUT_VARIABLE PLUGFLOW_GIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT PLUGFLOW_GIT)
+  set(PLUGFLOW_GIT "unknown")
+endif()
+
+add_subdirectory(engine)
+add_subdirectory(io)
+add_subdirectory(analysis)
+add_subdirectory(cli)
+
+if(PLUGFLOW_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

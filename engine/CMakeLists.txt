@@ -1,0 +1,12 @@
+add_library(plugflow_engine
+  grain_store.cpp
+  neighbour_list.cpp
+  contact_history.cpp
+  force_loop.cpp
+  integrator.cpp
+  simulation.cpp
+  scene_builder.cpp
+  stability.cpp
+)
+target_include_directories(plugflow_engine PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(plugflow_engine PUBLIC OpenMP::OpenMP_CXX)

@@ -1,0 +1,28 @@
+#pragma once
+// Simulation box: periodic in x (flow) and y, open in z (normal to the base).
+#include <cmath>
+
+namespace plugflow {
+
+struct Box {
+  double lx = 40.0;  // periodic length along the flow, d
+  double ly = 10.0;  // periodic length across the flow, d
+
+  // Minimum-image separation along a periodic axis. Written so that
+  // image(-d) == -image(d) bitwise, which keeps pair forces antisymmetric.
+  static double image(double d, double length) { return d - length * std::nearbyint(d / length); }
+  double image_x(double dx) const { return image(dx, lx); }
+  double image_y(double dy) const { return image(dy, ly); }
+
+  // Brings a coordinate back into [0, length); returns the image shift applied.
+  static int wrap(double& x, double length) {
+    const double shift = std::floor(x / length);
+    if (shift == 0.0) return 0;
+    x -= shift * length;
+    if (x >= length) x -= length;  // floor rounding at the upper edge
+    if (x < 0.0) x += length;
+    return static_cast<int>(shift);
+  }
+};
+
+}  // namespace plugflow

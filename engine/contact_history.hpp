@@ -1,0 +1,30 @@
+#pragma once
+// Tangential history belongs to a contact, keyed by the pair of grain ids,
+// so that neighbour rebuilds, re-sorting and checkpoints cannot lose or
+// misassign it. Inside the force loop it lives in neighbour-list slots (for
+// streaming); between builds and in checkpoints it lives in this table.
+#include <cstdint>
+#include <vector>
+
+namespace plugflow {
+
+// One contact, oriented from the smaller id (a) to the larger (b).
+struct ContactRecord {
+  std::int64_t id_a = 0, id_b = 0;
+  double ux = 0.0, uy = 0.0, uz = 0.0;  // tangential spring displacement u_ab, d
+  std::int64_t begin_step = -1;         // step at which the contact began
+  double begin_height = 0.0;            // height of the contact point when it began, d
+};
+
+class ContactTable {
+ public:
+  // Records must be unique per (id_a, id_b); sorts them for lookup.
+  explicit ContactTable(std::vector<ContactRecord> records = {});
+  const ContactRecord* find(std::int64_t id_a, std::int64_t id_b) const;
+  const std::vector<ContactRecord>& records() const { return records_; }
+
+ private:
+  std::vector<ContactRecord> records_;
+};
+
+}  // namespace plugflow

@@ -1,0 +1,39 @@
+#pragma once
+// The pair force loop over the full neighbour list. Each mobile grain sums
+// its own contacts in neighbour-id order and writes only its own force, so
+// the result is bitwise independent of the thread count and storage order.
+// Each pair is evaluated in the orientation of the smaller id, which makes
+// the two copies of a contact (and its history) identical.
+#include <cstdint>
+#include <vector>
+
+#include "engine/box.hpp"
+#include "engine/contact_params.hpp"
+#include "engine/energy_tally.hpp"
+#include "engine/grain_store.hpp"
+#include "engine/neighbour_list.hpp"
+
+namespace plugflow {
+
+// A contact that ended during an evaluation (SPEC 4 contact log).
+struct ContactEnd {
+  std::int64_t id_a, id_b;
+  std::int64_t begin_step, end_step;
+  double begin_height, end_height;
+};
+
+struct ForceRequest {
+  double dt = 1e-4;
+  double gravity[3] = {0, 0, -1};
+  std::int64_t step = 0;        // step whose forces are being computed
+  bool advance_history = true;  // false for the evaluation before the first step
+  bool measure = false;         // potential energies and contact count
+  std::vector<double>* virial = nullptr;  // if set: 9 per grain, sum_j r_ij (x) F_ij / 2
+  std::vector<ContactEnd>* ended = nullptr;  // if set: contacts that ended
+};
+
+// Computes fx..tz for every grain (zero for frozen ones) and the tally.
+EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& box,
+                           const ContactParams& params, const ForceRequest& request);
+
+}  // namespace plugflow

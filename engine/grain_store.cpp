@@ -1,0 +1,36 @@
+#include "engine/grain_store.hpp"
+
+#include <algorithm>
+
+namespace plugflow {
+
+std::size_t GrainStore::mobile_count() const {
+  return static_cast<std::size_t>(std::count(frozen.begin(), frozen.end(), std::uint8_t{0}));
+}
+
+void GrainStore::resize(std::size_t n) {
+  for_each_field([n](std::string_view, auto& field) { field.resize(n); });
+}
+
+std::size_t GrainStore::add(std::int64_t grain_id, double px, double py, double pz, double r,
+                            double m, bool is_frozen, std::int32_t grain_type) {
+  const std::size_t k = size();
+  resize(k + 1);
+  x[k] = px; y[k] = py; z[k] = pz;
+  x_built[k] = px; y_built[k] = py; z_built[k] = pz;
+  radius[k] = r;
+  mass[k] = m;
+  id[k] = grain_id;
+  type[k] = grain_type;
+  frozen[k] = is_frozen ? 1 : 0;
+  return k;
+}
+
+void GrainStore::permute(const std::vector<std::size_t>& order) {
+  for_each_field([&order](std::string_view, auto& field) {
+    auto copy = field;
+    for (std::size_t k = 0; k < order.size(); ++k) field[k] = copy[order[k]];
+  });
+}
+
+}  // namespace plugflow

@@ -1,0 +1,56 @@
+#pragma once
+// Structure-of-arrays store of all grains, mobile and frozen.
+//
+// Every per-grain field is listed once in for_each_field(); sorting,
+// checkpointing and resizing iterate over that list, so a new field is added
+// in exactly one place.
+#include <cstdint>
+#include <string_view>
+#include <vector>
+
+namespace plugflow {
+
+struct GrainStore {
+  // Kinematics (d, d/tau, 1/tau).
+  std::vector<double> x, y, z;
+  std::vector<double> vx, vy, vz;
+  std::vector<double> wx, wy, wz;
+  // Total force and torque of the last force evaluation (m g, m g d).
+  std::vector<double> fx, fy, fz;
+  std::vector<double> tx, ty, tz;
+  // Positions at the last neighbour-list build, for the skin criterion.
+  std::vector<double> x_built, y_built, z_built;
+  // Material (d, m).
+  std::vector<double> radius, mass;
+  // Periodic image counters in x and y (unwrapped x = x + image_x * lx).
+  std::vector<std::int32_t> image_x, image_y;
+  // Stable identity (kept from imported files, written to every dump).
+  std::vector<std::int64_t> id;
+  std::vector<std::int32_t> type;
+  std::vector<std::uint8_t> frozen;
+
+  std::size_t size() const { return id.size(); }
+  std::size_t mobile_count() const;
+
+  template <class Visitor>
+  void for_each_field(Visitor&& visit) {
+    visit("x", x); visit("y", y); visit("z", z);
+    visit("vx", vx); visit("vy", vy); visit("vz", vz);
+    visit("wx", wx); visit("wy", wy); visit("wz", wz);
+    visit("fx", fx); visit("fy", fy); visit("fz", fz);
+    visit("tx", tx); visit("ty", ty); visit("tz", tz);
+    visit("x_built", x_built); visit("y_built", y_built); visit("z_built", z_built);
+    visit("radius", radius); visit("mass", mass);
+    visit("image_x", image_x); visit("image_y", image_y);
+    visit("id", id); visit("type", type); visit("frozen", frozen);
+  }
+
+  void resize(std::size_t n);
+  // Appends one grain at rest; returns its index.
+  std::size_t add(std::int64_t grain_id, double px, double py, double pz, double r, double m,
+                  bool is_frozen, std::int32_t grain_type = 1);
+  // new_store[k] = old_store[order[k]] for every field.
+  void permute(const std::vector<std::size_t>& order);
+};
+
+}  // namespace plugflow

@@ -1,0 +1,194 @@
+#include "engine/neighbour_list.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+namespace plugflow {
+
+namespace {
+int clamp_index(double t, int n) {
+  const int k = static_cast<int>(std::floor(t));
+  return std::clamp(k, 0, n - 1);
+}
+constexpr int kMaxCells = 1 << 24;
+}  // namespace
+
+void CellGrid::build(const GrainStore& grains, const Box& box, double min_cell_size) {
+  const std::size_t n = grains.size();
+  nx = std::max(1, static_cast<int>(std::floor(box.lx / min_cell_size)));
+  ny = std::max(1, static_cast<int>(std::floor(box.ly / min_cell_size)));
+  size_x = box.lx / nx;
+  size_y = box.ly / ny;
+  double z_lo = 0.0, z_hi = 0.0;
+  if (n > 0) {
+    const auto [lo, hi] = std::minmax_element(grains.z.begin(), grains.z.end());
+    z_lo = *lo;
+    z_hi = *hi;
+  }
+  z_min = z_lo;
+  size_z = min_cell_size;
+  // Grains far above the rest (ejected) share the top cell rather than
+  // inflating the grid; distances are still checked, so nothing is missed.
+  const long columns = static_cast<long>(nx) * ny;
+  const long max_nz = std::max(1L, std::min<long>(kMaxCells / columns, 4 * static_cast<long>(n) / columns + 4));
+  nz = static_cast<int>(std::clamp<long>(static_cast<long>(std::floor((z_hi - z_lo) / size_z)) + 1, 1, max_nz));
+
+  const std::size_t cells = static_cast<std::size_t>(nx) * ny * nz;
+  cell_start.assign(cells + 1, 0);
+  std::vector<std::uint32_t> cell_of_grain(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    cell_of_grain[i] = static_cast<std::uint32_t>(cell_of(grains.x[i], grains.y[i], grains.z[i]));
+    ++cell_start[cell_of_grain[i] + 1];
+  }
+  std::partial_sum(cell_start.begin(), cell_start.end(), cell_start.begin());
+  grain_of_slot.resize(n);
+  std::vector<std::uint32_t> fill(cell_start.begin(), cell_start.end() - 1);
+  for (std::size_t i = 0; i < n; ++i) grain_of_slot[fill[cell_of_grain[i]]++] = static_cast<std::uint32_t>(i);
+}
+
+int CellGrid::cell_of(double x, double y, double z) const {
+  const int cx = clamp_index(x / size_x, nx);
+  const int cy = clamp_index(y / size_y, ny);
+  const int cz = clamp_index((z - z_min) / size_z, nz);
+  return (cz * ny + cy) * nx + cx;
+}
+
+int CellGrid::neighbour_cells(int cx, int cy, int cz, int out[27]) const {
+  int count = 0;
+  for (int dz = -1; dz <= 1; ++dz) {
+    const int z = cz + dz;
+    if (z < 0 || z >= nz) continue;
+    for (int dy = -1; dy <= 1; ++dy) {
+      const int y = (cy + dy + ny) % ny;
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int x = (cx + dx + nx) % nx;
+        const int c = (z * ny + y) * nx + x;
+        if (std::find(out, out + count, c) == out + count) out[count++] = c;
+      }
+    }
+  }
+  return count;
+}
+
+void NeighbourList::build(const GrainStore& grains, const Box& box, double reach, double skin,
+                          const ContactTable& history) {
+  const std::size_t n = grains.size();
+  const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
+  CellGrid grid;
+  grid.build(grains, box, 2.0 * max_radius + reach + skin);
+
+  auto for_each_candidate = [&](std::size_t i, auto&& visit) {
+    const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i];
+    const int c = grid.cell_of(xi, yi, zi);
+    const int cx = c % grid.nx, cy = (c / grid.nx) % grid.ny, cz = c / (grid.nx * grid.ny);
+    int cells[27];
+    const int ncells = grid.neighbour_cells(cx, cy, cz, cells);
+    for (int k = 0; k < ncells; ++k) {
+      for (std::uint32_t s = grid.cell_start[cells[k]]; s < grid.cell_start[cells[k] + 1]; ++s) {
+        const std::uint32_t j = grid.grain_of_slot[s];
+        if (j == i) continue;
+        const double dx = box.image_x(xi - grains.x[j]);
+        const double dy = box.image_y(yi - grains.y[j]);
+        const double dz = zi - grains.z[j];
+        const double range = grains.radius[i] + grains.radius[j] + reach + skin;
+        if (dx * dx + dy * dy + dz * dz < range * range) visit(j);
+      }
+    }
+  };
+
+  // Count, scan, fill.
+  offset.assign(n + 1, 0);
+#pragma omp parallel for schedule(dynamic, 256)
+  for (std::size_t i = 0; i < n; ++i) {
+    if (grains.frozen[i]) continue;
+    std::size_t count = 0;
+    for_each_candidate(i, [&](std::uint32_t) { ++count; });
+    offset[i + 1] = count;
+  }
+  std::partial_sum(offset.begin(), offset.end(), offset.begin());
+  const std::size_t slots = offset[n];
+  neighbour.resize(slots);
+  ux.assign(slots, 0.0);
+  uy.assign(slots, 0.0);
+  uz.assign(slots, 0.0);
+  begin_step.assign(slots, -1);
+  begin_height.assign(slots, 0.0);
+
+#pragma omp parallel for schedule(dynamic, 256)
+  for (std::size_t i = 0; i < n; ++i) {
+    if (grains.frozen[i]) continue;
+    std::size_t s = offset[i];
+    for_each_candidate(i, [&](std::uint32_t j) { neighbour[s++] = j; });
+    std::sort(neighbour.begin() + static_cast<std::ptrdiff_t>(offset[i]),
+              neighbour.begin() + static_cast<std::ptrdiff_t>(offset[i + 1]),
+              [&](std::uint32_t a, std::uint32_t b) { return grains.id[a] < grains.id[b]; });
+    for (s = offset[i]; s < offset[i + 1]; ++s) {
+      const std::int64_t id_i = grains.id[i], id_j = grains.id[neighbour[s]];
+      const ContactRecord* rec = history.find(std::min(id_i, id_j), std::max(id_i, id_j));
+      if (!rec) continue;
+      ux[s] = rec->ux;
+      uy[s] = rec->uy;
+      uz[s] = rec->uz;
+      begin_step[s] = rec->begin_step;
+      begin_height[s] = rec->begin_height;
+    }
+  }
+  ++builds_;
+}
+
+ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
+  std::vector<ContactRecord> records;
+  const std::size_t n = offset.empty() ? 0 : offset.size() - 1;
+  for (std::size_t i = 0; i < n; ++i) {
+    for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
+      if (begin_step[s] < 0) continue;
+      const std::uint32_t j = neighbour[s];
+      // Both copies of a mobile pair are identical; keep the one held by the smaller id.
+      if (!grains.frozen[j] && grains.id[j] < grains.id[i]) continue;
+      ContactRecord r;
+      r.id_a = std::min(grains.id[i], grains.id[j]);
+      r.id_b = std::max(grains.id[i], grains.id[j]);
+      r.ux = ux[s];
+      r.uy = uy[s];
+      r.uz = uz[s];
+      r.begin_step = begin_step[s];
+      r.begin_height = begin_height[s];
+      records.push_back(r);
+    }
+  }
+  return ContactTable(std::move(records));
+}
+
+bool NeighbourList::needs_rebuild(const GrainStore& grains, double skin) {
+  const double limit_sq = 0.25 * skin * skin;
+  const std::size_t n = grains.size();
+  int exceeded = 0;
+#pragma omp parallel for reduction(| : exceeded) schedule(static)
+  for (std::size_t i = 0; i < n; ++i) {
+    const double dx = grains.x[i] - grains.x_built[i];
+    const double dy = grains.y[i] - grains.y_built[i];
+    const double dz = grains.z[i] - grains.z_built[i];
+    exceeded |= (dx * dx + dy * dy + dz * dz > limit_sq) ? 1 : 0;
+  }
+  return exceeded != 0;
+}
+
+std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size) {
+  CellGrid grid;
+  grid.build(grains, box, cell_size);
+  const std::size_t n = grains.size();
+  std::vector<std::uint64_t> key(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::uint64_t cell = static_cast<std::uint64_t>(grid.cell_of(grains.x[i], grains.y[i], grains.z[i]));
+    key[i] = (grains.frozen[i] ? 0ULL : (1ULL << 40)) + cell;
+  }
+  std::vector<std::size_t> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return key[a] != key[b] ? key[a] < key[b] : grains.id[a] < grains.id[b];
+  });
+  return order;
+}
+
+}  // namespace plugflow

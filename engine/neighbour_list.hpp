@@ -1,0 +1,58 @@
+#pragma once
+// Cell list plus Verlet list with a skin. The list is full (each mobile grain
+// lists all its neighbours, mobile and frozen; frozen grains list nothing),
+// sorted by neighbour id, so that a grain's force is summed in an order that
+// depends neither on storage order nor on the thread count. Each slot carries
+// the tangential history of its contact.
+#include <cstdint>
+#include <vector>
+
+#include "engine/box.hpp"
+#include "engine/contact_history.hpp"
+#include "engine/grain_store.hpp"
+
+namespace plugflow {
+
+// Uniform cells in x and y (periodic) and z (clamped to the occupied range).
+struct CellGrid {
+  int nx = 1, ny = 1, nz = 1;
+  double size_x = 1, size_y = 1, size_z = 1, z_min = 0;
+  std::vector<std::uint32_t> cell_start;    // CSR over cells, size nx*ny*nz + 1
+  std::vector<std::uint32_t> grain_of_slot;  // grains, grouped by cell
+
+  void build(const GrainStore& grains, const Box& box, double min_cell_size);
+  int cell_of(double x, double y, double z) const;
+  // Distinct cells adjacent to (and including) cell (cx, cy, cz).
+  int neighbour_cells(int cx, int cy, int cz, int out[27]) const;
+};
+
+class NeighbourList {
+ public:
+  // CSR: the slots of grain i are offset[i] .. offset[i+1].
+  std::vector<std::size_t> offset;
+  std::vector<std::uint32_t> neighbour;
+  // Contact history per slot, oriented from the smaller id to the larger.
+  std::vector<double> ux, uy, uz;
+  std::vector<std::int64_t> begin_step;  // -1: not in contact
+  std::vector<double> begin_height;
+
+  // reach: largest separation beyond touching at which a pair interacts.
+  void build(const GrainStore& grains, const Box& box, double reach, double skin,
+             const ContactTable& history);
+  // The contacts currently held in slots, once per pair.
+  ContactTable extract_history(const GrainStore& grains) const;
+  // True once some grain has moved more than skin / 2 since the last build.
+  static bool needs_rebuild(const GrainStore& grains, double skin);
+
+  std::int64_t builds() const { return builds_; }
+  void set_builds(std::int64_t n) { builds_ = n; }
+  std::size_t slot_count() const { return neighbour.size(); }
+
+ private:
+  std::int64_t builds_ = 0;
+};
+
+// Order that groups frozen grains first, then mobile grains by cell, ties by id.
+std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size);
+
+}  // namespace plugflow

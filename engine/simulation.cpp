@@ -1,0 +1,142 @@
+#include "engine/simulation.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+#include "engine/integrator.hpp"
+
+namespace plugflow {
+
+void Simulation::gravity_vector(double out[3]) const {
+  const double theta = current_angle_deg() * std::numbers::pi / 180.0;
+  out[0] = settings.gravity_g * std::sin(theta);
+  out[1] = 0.0;
+  out[2] = -settings.gravity_g * std::cos(theta);
+}
+
+ForceRequest Simulation::request(bool advance_history, bool measure, std::vector<double>* virial) {
+  ForceRequest r;
+  r.dt = settings.dt;
+  gravity_vector(r.gravity);
+  r.step = step;
+  r.advance_history = advance_history;
+  r.measure = measure;
+  r.virial = virial;
+  r.ended = settings.log_contacts ? &ended_contacts : nullptr;
+  return r;
+}
+
+void Simulation::rebuild() {
+  const ContactTable history = list.extract_history(grains);
+  for (std::size_t i = 0; i < grains.size(); ++i) {
+    grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
+    grains.image_y[i] += Box::wrap(grains.y[i], box.ly);
+  }
+  if (settings.sort_every_builds > 0 && list.builds() % settings.sort_every_builds == 0) {
+    const double max_radius = *std::max_element(grains.radius.begin(), grains.radius.end());
+    grains.permute(cell_sort_order(grains, box, 2.0 * max_radius + interaction_reach() + settings.skin));
+  }
+  list.build(grains, box, interaction_reach(), settings.skin, history);
+  grains.x_built = grains.x;
+  grains.y_built = grains.y;
+  grains.z_built = grains.z;
+}
+
+void Simulation::setup() {
+  rebuild();
+  const EnergyTally tally = compute_forces(grains, list, box, params, request(false, true, nullptr));
+  check_health(tally);
+  budget = EnergyBudget{};
+  budget.initial_kinetic = kinetic_energy(grains).total();
+  budget.initial_telescoping = tally.telescoping;
+  account(tally);
+}
+
+void Simulation::restore_list(const ContactTable& history) {
+  // The list is rebuilt around the positions of the last build, so it and the
+  // rebuild schedule are exactly what the uninterrupted run had.
+  std::vector<double> x = grains.x, y = grains.y, z = grains.z;
+  grains.x = grains.x_built;
+  grains.y = grains.y_built;
+  grains.z = grains.z_built;
+  const std::int64_t builds = list.builds();
+  list.build(grains, box, interaction_reach(), settings.skin, history);
+  list.set_builds(builds);
+  grains.x = std::move(x);
+  grains.y = std::move(y);
+  grains.z = std::move(z);
+}
+
+void Simulation::advance(bool measure, std::vector<double>* virial) {
+  kick_and_drift(grains, settings.dt);
+  ++step;
+  if (NeighbourList::needs_rebuild(grains, settings.skin)) rebuild();
+  const EnergyTally tally = compute_forces(grains, list, box, params, request(true, measure, virial));
+  kick(grains, settings.dt);
+  check_health(tally);
+  account(tally);
+}
+
+void Simulation::account(const EnergyTally& tally) {
+  budget.work_gravity += tally.work_gravity;
+  budget.work_normal_spring += tally.work_normal_spring;
+  budget.work_normal_damping += tally.work_normal_damping;
+  budget.work_tangential += tally.work_tangential;
+  budget.work_cohesion += tally.work_cohesion;
+  last_tally = tally;
+}
+
+void Simulation::check_health(const EnergyTally& tally) const {
+  std::ostringstream why;
+  double min_diameter = 1.0;
+  if (!grains.radius.empty()) min_diameter = 2.0 * *std::min_element(grains.radius.begin(), grains.radius.end());
+  if (!std::isfinite(tally.work_total()) || !std::isfinite(tally.telescoping)) {
+    why << "non-finite forces or velocities (NaN or infinity) at step " << step << " (t = " << time()
+        << " tau, dt = " << settings.dt << "): the time step is probably above the stability limit that "
+        << "`plugflow check` prints, or the input state is broken";
+    throw NumericalFailure(step, why.str());
+  }
+  if (tally.max_overlap > settings.runaway_overlap * min_diameter) {
+    why << "runaway overlap " << tally.max_overlap << " d (limit " << settings.runaway_overlap * min_diameter
+        << " d) at step " << step << " (t = " << time() << " tau, dt = " << settings.dt
+        << "): the contacts are too soft for the load or the time step is too large";
+    throw NumericalFailure(step, why.str());
+  }
+}
+
+Observables Simulation::observe() const {
+  Observables o;
+  o.step = step;
+  o.time = time();
+  o.angle_deg = current_angle_deg();
+  const KineticEnergy ke = kinetic_energy(grains);
+  o.kinetic_translational = ke.translational;
+  o.kinetic_rotational = ke.rotational;
+  double g[3];
+  gravity_vector(g);
+  double pe = 0.0;
+  for (std::size_t i = 0; i < grains.size(); ++i)
+    if (!grains.frozen[i])
+      pe -= grains.mass[i] * (g[0] * (grains.x[i] + grains.image_x[i] * box.lx) +
+                              g[1] * (grains.y[i] + grains.image_y[i] * box.ly) + g[2] * grains.z[i]);
+  o.potential_gravity = pe;
+  o.energy_normal_spring = last_tally.energy_normal_spring;
+  o.energy_tangential_spring = last_tally.energy_tangential_spring;
+  o.energy_cohesion = last_tally.energy_cohesion;
+  o.contacts = last_tally.contacts;
+  o.neighbour_builds = list.builds();
+  o.max_overlap = last_tally.max_overlap;
+  o.work_gravity = budget.work_gravity;
+  o.work_normal_spring = budget.work_normal_spring;
+  o.work_tangential = budget.work_tangential;
+  o.work_cohesion = budget.work_cohesion;
+  o.dissipation_normal = -budget.work_normal_damping;
+  o.dissipation_friction = -budget.work_tangential - last_tally.energy_tangential_spring;
+  o.budget_residual = (ke.total() - budget.initial_kinetic) -
+                      (budget.work_total() - last_tally.pending + last_tally.telescoping - budget.initial_telescoping);
+  return o;
+}
+
+}  // namespace plugflow

@@ -1,0 +1,92 @@
+#pragma once
+// One simulation: the grain store, the neighbour list with its contact
+// history, the contact law and the velocity-Verlet step, with the energy
+// budget and the numerical-failure checks. Knows no file format.
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "engine/box.hpp"
+#include "engine/contact_params.hpp"
+#include "engine/energy_tally.hpp"
+#include "engine/force_loop.hpp"
+#include "engine/grain_store.hpp"
+#include "engine/neighbour_list.hpp"
+
+namespace plugflow {
+
+// The run cannot go on: NaN, runaway overlap or an energy blow-up.
+struct NumericalFailure : std::runtime_error {
+  std::int64_t step;
+  NumericalFailure(std::int64_t at_step, const std::string& what) : std::runtime_error(what), step(at_step) {}
+};
+
+struct SimulationSettings {
+  double dt = 1e-4;
+  double gravity_g = 1.0;
+  double angle_deg = 22.0;       // tilt once the pile has settled
+  std::int64_t tilt_step = 0;    // gravity is along -z before this step
+  double skin = 0.1;
+  int sort_every_builds = 10;    // cell-sort the store every this many list builds
+  double runaway_overlap = 0.25; // fraction of the smaller diameter that stops the run
+  bool log_contacts = false;
+};
+
+// Cumulative energy budget (SPEC 3): KE - KE0 = W - pending + T - T0 to round-off.
+struct EnergyBudget {
+  double work_gravity = 0, work_normal_spring = 0, work_normal_damping = 0;
+  double work_tangential = 0, work_cohesion = 0;
+  double initial_kinetic = 0, initial_telescoping = 0;
+  double work_total() const {
+    return work_gravity + work_normal_spring + work_normal_damping + work_tangential + work_cohesion;
+  }
+};
+
+struct Observables {
+  std::int64_t step = 0;
+  double time = 0, angle_deg = 0;
+  double kinetic_translational = 0, kinetic_rotational = 0;
+  double potential_gravity = 0, energy_normal_spring = 0, energy_tangential_spring = 0, energy_cohesion = 0;
+  std::int64_t contacts = 0, neighbour_builds = 0;
+  double max_overlap = 0;
+  double work_gravity = 0, work_normal_spring = 0, work_tangential = 0, work_cohesion = 0;
+  double dissipation_normal = 0;    // -(work of normal damping)
+  double dissipation_friction = 0;  // -(work of tangential forces) - tangential spring energy
+  double budget_residual = 0;       // KE - KE0 - (work done - pending + T - T0)
+};
+
+class Simulation {
+ public:
+  GrainStore grains;
+  Box box;
+  ContactParams params;
+  SimulationSettings settings;
+  NeighbourList list;
+  std::int64_t step = 0;
+  EnergyBudget budget;
+  EnergyTally last_tally;
+  std::vector<ContactEnd> ended_contacts;  // drained by the contact log
+
+  // Builds the list and evaluates the forces before the first step
+  // (history not advanced). Call once on a fresh state.
+  void setup();
+  // Rebuilds the list from saved state without evaluating forces (resume).
+  void restore_list(const ContactTable& history);
+  // One velocity-Verlet step; measure = also potential energies and contacts.
+  void advance(bool measure = false, std::vector<double>* virial = nullptr);
+
+  double time() const { return static_cast<double>(step) * settings.dt; }
+  double current_angle_deg() const { return step >= settings.tilt_step ? settings.angle_deg : 0.0; }
+  void gravity_vector(double out[3]) const;
+  double interaction_reach() const { return params.cohesion_reach(); }
+  Observables observe() const;
+
+ private:
+  void rebuild();
+  void account(const EnergyTally& tally);
+  void check_health(const EnergyTally& tally) const;
+  ForceRequest request(bool advance_history, bool measure, std::vector<double>* virial);
+};
+
+}  // namespace plugflow

@@ -1,0 +1,11 @@
+find_package(doctest REQUIRED)
+include(doctest)
+file(GLOB PLUGFLOW_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+add_executable(plugflow_tests ${PLUGFLOW_TEST_SOURCES})
+target_link_libraries(plugflow_tests PRIVATE plugflow_io plugflow_analysis doctest::doctest)
+target_compile_definitions(plugflow_tests PRIVATE
+  PLUGFLOW_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
+  PLUGFLOW_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+  PLUGFLOW_BINARY="$<TARGET_FILE:plugflow>")
+add_dependencies(plugflow_tests plugflow)
+doctest_discover_tests(plugflow_tests)
