@@ -255,8 +255,14 @@ def case_base_roll():
     rng = random.Random(20050401)
     grains = []
     gid = 1
-    # mobile grain first (id 1)
-    grains.append(Grain(gid, 1, (7.9, 4.35, 1.6), (0.5, 0.0, 0.0)))
+    # Mobile grain first (id 1), in the groove between the base rows at
+    # y = 4.2 and 5.2, a little above the saddle height (0.866), moving
+    # along +x.  With e_n = 0.88 it saltates: four impacts of ~70 steps
+    # (at steps ~2000, 6500, 12200, 17500), three of them with base grains
+    # of the x = 0.2 column across the periodic boundary, the last one after
+    # it has itself crossed x = 10.  (Starting at z = 1.6 gives only one or
+    # two impacts in 2 tau: the bounces are too high to settle into rolling.)
+    grains.append(Grain(gid, 1, (9.1, 4.68, 0.9), (0.9, 0.0, 0.0)))
     gid += 1
     for j in range(10):
         for i in range(10):

@@ -1,0 +1,82 @@
+// Storage order and thread count do not change the physics, bit for bit.
+#include <doctest/doctest.h>
+
+#include <omp.h>
+
+#include <algorithm>
+#include <numeric>
+#include <random>
+
+#include "sim_fixtures.hpp"
+
+using namespace plugflow;
+using namespace plugflow::testing;
+
+namespace {
+// State of every grain ordered by id, for bitwise comparison.
+std::vector<double> state_by_id(const Simulation& sim) {
+  const GrainStore& g = sim.grains;
+  std::vector<std::size_t> order(g.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return g.id[a] < g.id[b]; });
+  std::vector<double> s;
+  for (std::size_t i : order)
+    for (double v : {g.x[i] + g.image_x[i] * sim.box.lx, g.y[i] + g.image_y[i] * sim.box.ly, g.z[i], g.vx[i], g.vy[i],
+                     g.vz[i], g.wx[i], g.wy[i], g.wz[i], g.fx[i], g.fy[i], g.fz[i], g.tx[i], g.ty[i], g.tz[i]})
+      s.push_back(v);
+  return s;
+}
+
+// A pile of 400 grains settled for 6 tau without tilt: dense, about 1.5
+// contacts per grain. Built once.
+const GrainStore& settled_pile() {
+  static const GrainStore store = [] {
+    Simulation sim = falling_pile(400, 0.0);
+    sim.settings.angle_deg = 0.0;
+    sim.setup();
+    while (sim.time() < 6.0) sim.advance();
+    return sim.grains;
+  }();
+  return store;
+}
+
+// Tilts the settled pile to 24 degrees and runs it for `steps`.
+std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion) {
+  omp_set_num_threads(threads);
+  Simulation sim = falling_pile(0, cohesion);
+  sim.grains = settled_pile();
+  sim.params.gamma_t = 10.0;
+  if (shuffle) {
+    std::vector<std::size_t> order(sim.grains.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::shuffle(order.begin(), order.end(), std::mt19937_64(42));
+    sim.grains.permute(order);
+  }
+  sim.setup();
+  for (std::int64_t k = 1; k <= steps; ++k) sim.advance(k == steps);
+  std::vector<double> s = state_by_id(sim);
+  const Observables o = sim.observe();
+  for (double v : {o.kinetic_translational, o.work_gravity, o.dissipation_normal, o.dissipation_friction,
+                   o.budget_residual})
+    s.push_back(v);
+  CHECK(2 * o.contacts > static_cast<std::int64_t>(sim.grains.mobile_count()));  // dense: ~0.9 contacts per grain
+  omp_set_num_threads(omp_get_num_procs());
+  return s;
+}
+}  // namespace
+
+TEST_CASE("determinism: 1 and 2 threads give bitwise the same dense pile after 1000 steps") {
+  for (double cohesion : {0.0, 0.8}) {
+    const std::vector<double> one = run_pile(1, false, 1000, cohesion);
+    const std::vector<double> two = run_pile(2, false, 1000, cohesion);
+    REQUIRE(one.size() == two.size());
+    CHECK(std::equal(one.begin(), one.end(), two.begin()));
+  }
+}
+
+TEST_CASE("determinism: shuffling the grain order does not change the physics") {
+  const std::vector<double> plain = run_pile(2, false, 1000, 0.8);
+  const std::vector<double> shuffled = run_pile(2, true, 1000, 0.8);
+  REQUIRE(plain.size() == shuffled.size());
+  CHECK(std::equal(plain.begin(), plain.end(), shuffled.begin()));
+}
