@@ -1,5 +1,9 @@
+add_library(plugflow_cli run_loop.cpp commands.cpp scene_checks.cpp)
+target_include_directories(plugflow_cli PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(plugflow_cli PUBLIC plugflow_io)
+
 add_executable(plugflow plugflow_main.cpp)
-target_link_libraries(plugflow PRIVATE plugflow_io CLI11::CLI11)
+target_link_libraries(plugflow PRIVATE plugflow_cli CLI11::CLI11)
 set_target_properties(plugflow PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 add_executable(plugflow-analyze analyze_main.cpp)

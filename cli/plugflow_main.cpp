@@ -1,1 +1,38 @@
-int main() { return 0; }
+// plugflow: run, resume and check chute-flow scenes (SPEC 5).
+#include <CLI/CLI.hpp>
+
+#include <iostream>
+
+#include "cli/commands.hpp"
+#include "io/build_info.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"plugflow: DEM of cohesive granular flow down a rough incline"};
+  app.set_version_flag("--version", plugflow::build_stamp());
+  app.require_subcommand(1);
+
+  plugflow::RunOptions run;
+  auto* run_cmd = app.add_subcommand("run", "run a scene into an output directory");
+  run_cmd->add_option("scene", run.scene_path, "scene file (TOML)")->required();
+  run_cmd->add_option("-o,--output", run.out_dir, "output directory")->required();
+  run_cmd->add_option("--threads", run.threads, "OpenMP threads (default: run.threads or OMP_NUM_THREADS)")
+      ->check(CLI::PositiveNumber);
+  run_cmd->add_flag("--force", run.force, "run even if dt is above the stability limit");
+  run_cmd->add_flag("--overwrite", run.overwrite, "replace a non-empty output directory");
+
+  std::string check_scene;
+  bool check_force = false;
+  auto* check_cmd = app.add_subcommand("check", "validate a scene and print estimates without running");
+  check_cmd->add_option("scene", check_scene, "scene file (TOML)")->required();
+  check_cmd->add_flag("--force", check_force, "exit 0 even if dt is above the stability limit");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int status = app.exit(e);
+    return status == 0 ? 0 : 2;
+  }
+  if (*run_cmd) return plugflow::run_command(run);
+  if (*check_cmd) return plugflow::check_command(check_scene, check_force);
+  return 2;
+}

@@ -6,6 +6,7 @@ add_library(plugflow_engine
   integrator.cpp
   simulation.cpp
   scene_builder.cpp
+  scene_setup.cpp
   stability.cpp
 )
 target_include_directories(plugflow_engine PUBLIC ${CMAKE_SOURCE_DIR})

@@ -52,21 +52,13 @@ double fill_lattice(GrainStore& g, const Box& box, std::int64_t count, double sp
   return top;
 }
 
-// Random sequential adsorption of frozen grains in the plane z = 0: a
-// disordered floor, so the packing above it does not crystallise.
+// A disordered floor that nothing falls through: frozen grains at random
+// positions, 5 per d^2 in a thin layer (frozen grains may overlap, they
+// never interact), so the packing settled on it does not crystallise.
 void random_floor(GrainStore& g, const Box& box, std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> ux(0.0, box.lx), uy(0.0, box.ly);
-  const std::size_t target = static_cast<std::size_t>(0.5 * box.lx * box.ly / (std::numbers::pi * 0.25));
-  std::int64_t next_id = 1;
-  for (std::size_t attempt = 0; attempt < 200 * target && g.size() < target; ++attempt) {
-    const double px = ux(rng), py = uy(rng);
-    bool free = true;
-    for (std::size_t i = 0; i < g.size() && free; ++i) {
-      const double dx = box.image_x(px - g.x[i]), dy = box.image_y(py - g.y[i]);
-      free = dx * dx + dy * dy >= 1.0;
-    }
-    if (free) g.add(next_id++, px, py, 0.0, kRadius, kMass, true);
-  }
+  std::uniform_real_distribution<double> ux(0.0, box.lx), uy(0.0, box.ly), uz(-0.3, 0.0);
+  const auto count = static_cast<std::int64_t>(std::ceil(5.0 * box.lx * box.ly));
+  for (std::int64_t k = 0; k < count; ++k) g.add(k + 1, ux(rng), uy(rng), uz(rng), kRadius, kMass, true);
 }
 
 }  // namespace
@@ -93,19 +85,26 @@ GrainStore build_rough_base(const Box& box, const ContactParams& params, const B
   sim.setup();
   const auto mobile = static_cast<double>(count);
   const auto max_steps = static_cast<std::int64_t>(recipe.max_settle_time / recipe.dt);
-  const std::int64_t check_every = std::max<std::int64_t>(1, static_cast<std::int64_t>(0.1 / recipe.dt));
+  // Frictionless packings ring for a long time; after the first collapse the
+  // velocities are quenched every 0.5 tau (the packing falls a little,
+  // collides, and stops), which reaches rest in a few tau without changing
+  // what kind of packing it is.
+  const std::int64_t check_every = std::max<std::int64_t>(1, static_cast<std::int64_t>(0.5 / recipe.dt));
+  const std::int64_t quench_after = static_cast<std::int64_t>(3.0 / recipe.dt);
   double ke_per_grain = INFINITY;
   while (sim.step < max_steps) {
     sim.advance();
-    if (sim.step % check_every == 0) {
-      ke_per_grain = kinetic_energy(sim.grains).total() / mobile;
-      if (progress && sim.step % (10 * check_every) == 0) {
-        std::ostringstream line;
-        line << "base: settling " << count << " grains, t = " << sim.time() << " tau, KE/grain = " << ke_per_grain;
-        progress(line.str());
-      }
-      if (ke_per_grain < recipe.rest_energy && sim.time() > 1.0) break;
+    if (sim.step % check_every != 0) continue;
+    ke_per_grain = kinetic_energy(sim.grains).total() / mobile;
+    if (progress && sim.step % (2 * check_every) == 0) {
+      std::ostringstream line;
+      line << "base: settling " << count << " grains, t = " << sim.time() << " tau, KE/grain = " << ke_per_grain;
+      progress(line.str());
     }
+    if (sim.step < quench_after) continue;
+    if (ke_per_grain < recipe.rest_energy) break;
+    for (std::size_t i = 0; i < sim.grains.size(); ++i)
+      sim.grains.vx[i] = sim.grains.vy[i] = sim.grains.vz[i] = sim.grains.wx[i] = sim.grains.wy[i] = sim.grains.wz[i] = 0.0;
   }
 
   // Cut the slab from the middle of the packing, clear of the floor and the surface.

@@ -15,8 +15,8 @@ struct BaseRecipe {
   double thickness = 1.0;  // slab of base centres, d
   std::uint64_t seed = 1;
   double dt = 1e-4;
-  double max_settle_time = 40.0;  // tau
-  double rest_energy = 1e-8;      // kinetic energy per grain counted as rest, m g d
+  double max_settle_time = 20.0;  // tau
+  double rest_energy = 5e-4;      // kinetic energy per grain counted as rest, m g d
 };
 
 struct PileRecipe {

@@ -46,7 +46,7 @@ void Simulation::rebuild() {
 
 void Simulation::setup() {
   rebuild();
-  const EnergyTally tally = compute_forces(grains, list, box, params, request(false, true, nullptr));
+  const EnergyTally tally = compute_forces(grains, list, box, params, request(false, true, &initial_virial));
   check_health(tally);
   budget = EnergyBudget{};
   budget.initial_kinetic = kinetic_energy(grains).total();

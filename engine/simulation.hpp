@@ -67,6 +67,7 @@ class Simulation {
   EnergyBudget budget;
   EnergyTally last_tally;
   std::vector<ContactEnd> ended_contacts;  // drained by the contact log
+  std::vector<double> initial_virial;      // per-grain virial of the evaluation in setup()
 
   // Builds the list and evaluates the forces before the first step
   // (history not advanced). Call once on a fresh state.

@@ -19,18 +19,23 @@
 //
 // Coordinates. The engine's periodic axes span [0, lx) x [0, ly); z is open.
 // z is stored exactly as in the file, so heights compare directly with the
-// code that wrote it. x and y are stored as x - xlo (resp. y - ylo), wrapped
-// into [0, lx) with Box::wrap, and the wrap count is added to the file's ix
-// (resp. iy) into GrainStore::image_x (image_y); iz is ignored (z is not
-// periodic; LAMMPS resets it too). With xlo = 0, the usual case, x is kept
-// bitwise (x - 0.0 == x) unless it lay outside [0, xhi). xlo, ylo, zlo and zhi
-// are returned so that write_lammps_data can be given them back.
+// code that wrote it. x is first wrapped into [xlo, xhi) the way LAMMPS's
+// read_data does it (Domain::remap: add or subtract lx one box at a time,
+// counting into the file's ix), then stored as x - xlo in [0, lx), with the
+// count in GrainStore::image_x; likewise y. iz is ignored (z is not periodic).
+// With xlo = 0, the usual case, x is bitwise what LAMMPS holds after
+// read_data, and bitwise the file's x when it lay inside the box (x - 0.0 ==
+// x). xlo, ylo, zlo and zhi are returned so that write_lammps_data can be
+// given them back. All Atoms lines must have the same column count: LAMMPS
+// takes it from the first line and silently drops ix iy iz of longer lines.
 //
 // Checks, each an InputError naming the file, the line and what was expected:
 // unreadable file; missing "atoms", "xlo xhi" or "ylo yhi" header lines;
 // xhi <= xlo; a tilted box; lx or ly below 2.2 (or 2.2 largest diameters):
-// too small for the minimum image convention; Atoms lines with a column
-// count other than 7 or 10, non-numeric or non-finite fields, non-positive
+// too small for the minimum image convention; a second Atoms section or one
+// for another atom style ("Atoms # full"); Atoms lines with a column count
+// other than 7 or 10 or than the first line's, non-numeric or non-finite
+// fields, non-integer id, type or image flags, non-positive
 // id, type outside 1..N atom types, non-positive diameter or density; a
 // duplicate id; more or fewer Atoms lines than the header count; Velocities
 // lines with a column count other than 7, for an unknown id or repeated,

@@ -99,10 +99,23 @@ std::string full_name(std::string_view table, std::string_view key) {
 std::string format_double(double v) {
   if (std::isnan(v)) return "nan";
   if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
-  char buf[64];
-  auto res = std::to_chars(buf, buf + sizeof buf, v);  // shortest round trip
+  // Shortest digits that round-trip; plain notation for ordinary magnitudes
+  // (0.0001, 200000.0), exponent notation outside them (1e-300, 1e+300).
+  char buf[512];
+  const double a = std::fabs(v);
+  const bool plain = a == 0.0 || (a >= 1e-5 && a < 1e16);
+  auto res = std::to_chars(buf, buf + sizeof buf, v,
+                           plain ? std::chars_format::fixed : std::chars_format::scientific);
   std::string s(buf, res.ptr);
-  if (s.find_first_of(".e") == std::string::npos) s += ".0";  // keep it a TOML float
+  const auto e = s.find('e');
+  if (e == std::string::npos) {
+    if (s.find('.') == std::string::npos) s += ".0";  // keep it a TOML float
+  } else {
+    // "1e-05" -> "1e-5"
+    std::size_t d = e + 1;
+    if (d < s.size() && (s[d] == '+' || s[d] == '-')) ++d;
+    while (d + 1 < s.size() && s[d] == '0') s.erase(d, 1);
+  }
   return s;
 }
 

@@ -1,0 +1,17 @@
+#pragma once
+// The plugflow subcommands. Each returns the process exit status:
+// 0 success, 2 bad input, 3 numerical failure (SPEC 5).
+#include <string>
+
+namespace plugflow {
+
+struct RunOptions {
+  std::string scene_path, out_dir;
+  int threads = -1;  // -1: from the scene
+  bool force = false, overwrite = false;
+};
+
+int run_command(const RunOptions& options);
+int check_command(const std::string& scene_path, bool force);
+
+}  // namespace plugflow

@@ -1,0 +1,92 @@
+#include "cli/scene_checks.hpp"
+
+#include <cmath>
+#include <iomanip>
+#include <numbers>
+#include <string_view>
+
+#include "engine/grain_store.hpp"
+
+namespace plugflow {
+
+namespace {
+// Throughput of the force loop on a dense chute, per thread, measured on the
+// 2-core reference machine with bench/ (grain-steps per second).
+constexpr double kGrainStepsPerSecondPerThread = 4.0e6;
+// A dense packing lists about 9 neighbours per grain within 1 + skin
+// (g(r) peaks at contact); the cohesive reach adds a few.
+constexpr double kNeighboursPerGrain = 10.0;
+constexpr double kSettledVolumeFraction = 0.58;
+
+double store_bytes_per_grain() {
+  GrainStore probe;
+  double bytes = 0;
+  probe.for_each_field([&](std::string_view, auto& field) { bytes += sizeof(field[0]); });
+  return bytes;
+}
+}  // namespace
+
+SceneEstimates estimate(const Scene& s, std::int64_t imported_grains, int threads) {
+  SceneEstimates e;
+  e.collision = collision_estimates(s.contact, 1.0, s.dt);
+  e.threads = std::max(1, threads);
+  const double grain_volume = std::numbers::pi / 6.0;
+  if (s.imports_grains()) {
+    e.grains = imported_grains;
+  } else {
+    const double base = s.base_thickness * s.lx * s.ly * 0.6 / grain_volume;
+    e.grains = s.pile_count + static_cast<std::int64_t>(base);
+    e.pile_height = static_cast<double>(s.pile_count) * grain_volume / (kSettledVolumeFraction * s.lx * s.ly);
+    e.settle_steps = static_cast<std::int64_t>(s.pile_settle_time / s.dt);
+  }
+  if (s.contact.has_cohesion())
+    e.plug_width = s.contact.cohesion_A * (1.0 - std::exp(-1.0)) /
+                   (s.contact.cohesion_ell * std::sin(s.angle_deg * std::numbers::pi / 180.0));
+  const double slot_bytes = sizeof(std::uint32_t) + 3 * sizeof(double) + sizeof(std::int64_t) + sizeof(double);
+  const double neighbours = kNeighboursPerGrain * (1.0 + 3.0 * s.contact.cohesion_reach());
+  // Store + list slots + CSR offsets + dump-time virial + cell list.
+  e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 8 + 9 * 8 + 8;
+  e.memory_bytes = e.bytes_per_grain * static_cast<double>(e.grains);
+  e.grain_steps = static_cast<double>(e.grains) * static_cast<double>(e.settle_steps + s.steps);
+  e.seconds_estimate = e.grain_steps / (kGrainStepsPerSecondPerThread * e.threads);
+  return e;
+}
+
+void print_estimates(std::ostream& out, const Scene& s, const SceneEstimates& e) {
+  const auto& c = e.collision;
+  out << std::setprecision(4);
+  out << "contact law     kn " << s.contact.kn << "  kt " << s.contact.kt << "  gamma_n " << s.contact.gamma_n
+      << "  gamma_t " << s.contact.gamma_t << "  mu " << s.contact.mu << "\n";
+  out << "cohesion        A " << s.contact.cohesion_A << "  ell " << s.contact.cohesion_ell << "  cutoff "
+      << s.contact.cohesion_cutoff << (s.contact.has_cohesion() ? "" : "  (off)") << "\n";
+  out << "collision time  t_c = " << c.contact_time << " tau (" << c.steps_per_collision << " steps of dt = " << s.dt
+      << ")\n";
+  out << "restitution     e_n = " << c.restitution << "\n";
+  out << "time step       dt = " << s.dt << ", stability limit " << c.stability_limit << " ("
+      << (s.dt <= c.stability_limit ? "ok, " : "ABOVE THE LIMIT, ") << c.stability_limit / s.dt
+      << " x margin; limit = 2/omega_max, omega_max^2 = 24 k/m)\n";
+  if (c.steps_per_collision < 20)
+    out << "warning         fewer than 20 steps per collision: e_n and t_c lose accuracy (see bench/)\n";
+  out << "grains          " << e.grains << (s.imports_grains() ? " (imported)" : " (pile + estimated base)") << "\n";
+  if (!s.imports_grains())
+    out << "pile height     H ~ " << e.pile_height << " d settled (volume fraction " << kSettledVolumeFraction
+        << ")\n";
+  if (s.contact.has_cohesion())
+    out << "plug width      w = A (1 - 1/e) / (ell sin theta) = " << e.plug_width << " d (paper eq. 10)"
+        << (!s.imports_grains() && e.plug_width > e.pile_height ? ": wider than the pile, expect no flow" : "")
+        << "\n";
+  out << "memory          ~" << e.memory_bytes / 1048576.0 << " MiB (" << e.bytes_per_grain << " bytes per grain)\n";
+  out << "run time        ~" << e.seconds_estimate / 3600.0 << " h on " << e.threads << " thread(s) for "
+      << e.grain_steps << " grain-steps (" << (e.settle_steps > 0 ? "settling at most " : "") ;
+  if (e.settle_steps > 0) out << e.settle_steps << " + ";
+  out << s.steps << " flow steps; assumes " << kGrainStepsPerSecondPerThread << " grain-steps/s per thread)\n";
+}
+
+bool dt_above_limit(const Scene& s, const SceneEstimates& e, std::ostream& err) {
+  if (s.dt <= e.collision.stability_limit) return false;
+  err << s.source << ": run.dt = " << s.dt << " is above the stability limit " << e.collision.stability_limit
+      << " of the contact law (2/omega_max with omega_max^2 = 24 k/m); lower run.dt or pass --force\n";
+  return true;
+}
+
+}  // namespace plugflow
