@@ -68,7 +68,7 @@ void RunLoop::progress(bool final) {
   line << "  " << std::setprecision(3) << rate << " steps/s  ETA "
        << (end >= 0 ? hms(static_cast<double>(end - sim_.step) / rate) : std::string("after settling"))
        << "  KE " << std::setprecision(5) << o.kinetic_translational + o.kinetic_rotational << "  contacts "
-       << sim_.last_tally.contacts << "  builds " << sim_.list.builds();
+       << sim_.last_measured.contacts << "  builds " << sim_.list.builds();
   const bool tty = isatty(STDERR_FILENO);
   std::cerr << (tty ? "\r" : "") << line.str() << (tty && !final ? "   " : "\n") << std::flush;
   log_ << line.str() << "\n" << std::flush;

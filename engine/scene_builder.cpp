@@ -83,7 +83,6 @@ GrainStore build_rough_base(const Box& box, const ContactParams& params, const B
   fill_lattice(sim.grains, box, count, 1.15, 1.2, rng, floor_count + 1, false, 0.5);
 
   sim.setup();
-  const auto mobile = static_cast<double>(count);
   const auto max_steps = static_cast<std::int64_t>(recipe.max_settle_time / recipe.dt);
   // Frictionless packings ring for a long time; after the first collapse the
   // velocities are quenched every 0.5 tau (the packing falls a little,
@@ -91,11 +90,25 @@ GrainStore build_rough_base(const Box& box, const ContactParams& params, const B
   // what kind of packing it is.
   const std::int64_t check_every = std::max<std::int64_t>(1, static_cast<std::int64_t>(0.5 / recipe.dt));
   const std::int64_t quench_after = static_cast<std::int64_t>(3.0 / recipe.dt);
+  // Rest is judged where the slab is cut: a frictionless free surface has no
+  // angle of repose and keeps creeping long after the interior is still.
+  const double z_top_cut = 3.0 + recipe.thickness;
+  auto slab_kinetic_energy_per_grain = [&] {
+    double ke = 0.0;
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < sim.grains.size(); ++i) {
+      if (sim.grains.frozen[i] || sim.grains.z[i] > z_top_cut + 1.0) continue;
+      ke += 0.5 * sim.grains.mass[i] *
+            (sim.grains.vx[i] * sim.grains.vx[i] + sim.grains.vy[i] * sim.grains.vy[i] + sim.grains.vz[i] * sim.grains.vz[i]);
+      ++n;
+    }
+    return n ? ke / static_cast<double>(n) : 0.0;
+  };
   double ke_per_grain = INFINITY;
   while (sim.step < max_steps) {
     sim.advance();
     if (sim.step % check_every != 0) continue;
-    ke_per_grain = kinetic_energy(sim.grains).total() / mobile;
+    ke_per_grain = slab_kinetic_energy_per_grain();
     if (progress && sim.step % (2 * check_every) == 0) {
       std::ostringstream line;
       line << "base: settling " << count << " grains, t = " << sim.time() << " tau, KE/grain = " << ke_per_grain;
@@ -108,7 +121,6 @@ GrainStore build_rough_base(const Box& box, const ContactParams& params, const B
   }
 
   // Cut the slab from the middle of the packing, clear of the floor and the surface.
-  const double z_top_cut = 3.0 + recipe.thickness;
   GrainStore base;
   std::int64_t next = first_id;
   std::vector<std::size_t> keep;

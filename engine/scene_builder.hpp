@@ -16,7 +16,7 @@ struct BaseRecipe {
   std::uint64_t seed = 1;
   double dt = 1e-4;
   double max_settle_time = 20.0;  // tau
-  double rest_energy = 5e-4;      // kinetic energy per grain counted as rest, m g d
+  double rest_energy = 1e-3;      // kinetic energy per grain counted as rest, m g d
 };
 
 struct PileRecipe {

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "engine/integrator.hpp"
+#include "engine/stability.hpp"
 
 namespace plugflow {
 
@@ -52,6 +53,7 @@ void Simulation::setup() {
   budget.initial_kinetic = kinetic_energy(grains).total();
   budget.initial_telescoping = tally.telescoping;
   account(tally);
+  last_measured = tally;
 }
 
 void Simulation::restore_list(const ContactTable& history) {
@@ -77,6 +79,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial) {
   kick(grains, settings.dt);
   check_health(tally);
   account(tally);
+  if (measure) last_measured = tally;
 }
 
 void Simulation::account(const EnergyTally& tally) {
@@ -90,18 +93,19 @@ void Simulation::account(const EnergyTally& tally) {
 
 void Simulation::check_health(const EnergyTally& tally) const {
   std::ostringstream why;
+  const double limit = collision_estimates(params, 1.0, settings.dt).stability_limit;
   double min_diameter = 1.0;
   if (!grains.radius.empty()) min_diameter = 2.0 * *std::min_element(grains.radius.begin(), grains.radius.end());
   if (!std::isfinite(tally.work_total()) || !std::isfinite(tally.telescoping)) {
     why << "non-finite forces or velocities (NaN or infinity) at step " << step << " (t = " << time()
-        << " tau, dt = " << settings.dt << "): the time step is probably above the stability limit that "
-        << "`plugflow check` prints, or the input state is broken";
+        << " tau, dt = " << settings.dt << "; stability limit " << limit << " as `plugflow check` predicts)"
+        << ": the time step is too large for the contact law, or the input state is broken";
     throw NumericalFailure(step, why.str());
   }
   if (tally.max_overlap > settings.runaway_overlap * min_diameter) {
     why << "runaway overlap " << tally.max_overlap << " d (limit " << settings.runaway_overlap * min_diameter
-        << " d) at step " << step << " (t = " << time() << " tau, dt = " << settings.dt
-        << "): the contacts are too soft for the load or the time step is too large";
+        << " d) at step " << step << " (t = " << time() << " tau, dt = " << settings.dt << "; stability limit "
+        << limit << " as `plugflow check` predicts): the time step is too large or the contacts too soft for the load";
     throw NumericalFailure(step, why.str());
   }
 }
@@ -122,10 +126,10 @@ Observables Simulation::observe() const {
       pe -= grains.mass[i] * (g[0] * (grains.x[i] + grains.image_x[i] * box.lx) +
                               g[1] * (grains.y[i] + grains.image_y[i] * box.ly) + g[2] * grains.z[i]);
   o.potential_gravity = pe;
-  o.energy_normal_spring = last_tally.energy_normal_spring;
-  o.energy_tangential_spring = last_tally.energy_tangential_spring;
-  o.energy_cohesion = last_tally.energy_cohesion;
-  o.contacts = last_tally.contacts;
+  o.energy_normal_spring = last_measured.energy_normal_spring;
+  o.energy_tangential_spring = last_measured.energy_tangential_spring;
+  o.energy_cohesion = last_measured.energy_cohesion;
+  o.contacts = last_measured.contacts;
   o.neighbour_builds = list.builds();
   o.max_overlap = last_tally.max_overlap;
   o.work_gravity = budget.work_gravity;
@@ -133,7 +137,7 @@ Observables Simulation::observe() const {
   o.work_tangential = budget.work_tangential;
   o.work_cohesion = budget.work_cohesion;
   o.dissipation_normal = -budget.work_normal_damping;
-  o.dissipation_friction = -budget.work_tangential - last_tally.energy_tangential_spring;
+  o.dissipation_friction = -budget.work_tangential - last_measured.energy_tangential_spring;
   o.budget_residual = (ke.total() - budget.initial_kinetic) -
                       (budget.work_total() - last_tally.pending + last_tally.telescoping - budget.initial_telescoping);
   return o;

@@ -65,7 +65,8 @@ class Simulation {
   NeighbourList list;
   std::int64_t step = 0;
   EnergyBudget budget;
-  EnergyTally last_tally;
+  EnergyTally last_tally;      // of the last force evaluation
+  EnergyTally last_measured;   // of the last evaluation that measured energies and contacts
   std::vector<ContactEnd> ended_contacts;  // drained by the contact log
   std::vector<double> initial_virial;      // per-grain virial of the evaluation in setup()
 

@@ -41,7 +41,9 @@
 // lines with a column count other than 7, for an unknown id or repeated,
 // or missing for some atoms; frozen_types entries <= 0 (a type no atom has is
 // fine); two grains overlapping by more than overlap_tolerance * min(d_i, d_j)
-// (minimum image in x and y, cell list, O(N)): the message gives both ids,
+// (default 2%: settled and flowing states overlap by up to ~0.5%, so this
+// passes any physical state and catches misplaced or duplicated grains;
+// minimum image in x and y, cell list, O(N)): the message gives both ids,
 // the overlap and the line of the later one.
 #include <cstdint>
 #include <string>
@@ -59,7 +61,7 @@ struct LammpsData {
 };
 
 LammpsData read_lammps_data(const std::string& path, const std::vector<std::int32_t>& frozen_types,
-                            double overlap_tolerance = 1e-3 /* relative to the smaller diameter */);
+                            double overlap_tolerance = 0.02 /* relative to the smaller diameter */);
 
 // Writes a data file that LAMMPS's read_data accepts with atom_style sphere:
 // header, "Atoms # sphere" with image flags (image_x, image_y, 0) and

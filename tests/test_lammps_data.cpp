@@ -352,10 +352,10 @@ TEST_CASE("lammps data: overlap check uses minimum image and a cell list") {
                                                         "Atoms\n\n"
                                                         "1 1 1 1 0.5 5 5\n"
                                                         "2 1 1 1 9.5 5 5\n"                 // touches 1 through x = 0
-                                                        "3 1 0.5 1 0.5 5 5.7496\n");  // 0.0004 < 1e-3 * 0.5
+                                                        "3 1 0.5 1 0.5 5 5.746\n");  // 0.004 < 0.02 * 0.5
     CHECK(read_lammps_data(file, {}).grains.size() == 3);
     // A looser tolerance lets a bigger overlap through; a stricter one does not.
-    CHECK_THROWS_AS(read_lammps_data(file, {}, 1e-4), InputError);
+    CHECK_THROWS_AS(read_lammps_data(file, {}, 1e-3), InputError);
   }
   SUBCASE("a dense packing of many grains is checked quickly") {
     // 32 x 32 x 16 simple cubic lattice at spacing 1: every grain touches six others.
