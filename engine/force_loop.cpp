@@ -1,4 +1,5 @@
 #include "engine/force_loop.hpp"
+#include "engine/parallel.hpp"
 
 #include <cmath>
 
@@ -36,7 +37,7 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   std::vector<std::vector<ContactEnd>> ended(req.ended ? blocks : 0);
   double* virial = kVirial ? req.virial->data() : nullptr;
 
-#pragma omp parallel for schedule(dynamic, 1)
+#pragma omp parallel for schedule(dynamic, 1) if (n > parallel_threshold())
   for (std::size_t b = 0; b < blocks; ++b) {
     EnergyTally t;
     const std::size_t end = std::min(n, (b + 1) * kBlock);

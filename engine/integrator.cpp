@@ -1,4 +1,5 @@
 #include "engine/integrator.hpp"
+#include "engine/parallel.hpp"
 
 #include <algorithm>
 #include <vector>
@@ -13,7 +14,7 @@ constexpr std::size_t kBlock = 4096;
 void kick_and_drift(GrainStore& g, double dt) {
   const double half_dt = 0.5 * dt;
   const std::size_t n = g.size();
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (g.frozen[i]) continue;
     const double kick_m = half_dt / g.mass[i];
@@ -33,7 +34,7 @@ void kick_and_drift(GrainStore& g, double dt) {
 void kick(GrainStore& g, double dt) {
   const double half_dt = 0.5 * dt;
   const std::size_t n = g.size();
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (g.frozen[i]) continue;
     const double kick_m = half_dt / g.mass[i];
@@ -52,7 +53,7 @@ KineticEnergy kinetic_energy(const GrainStore& g) {
   const std::size_t n = g.size();
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
   std::vector<KineticEnergy> partial(blocks);
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t b = 0; b < blocks; ++b) {
     KineticEnergy e;
     for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {

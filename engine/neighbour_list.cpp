@@ -1,4 +1,5 @@
 #include "engine/neighbour_list.hpp"
+#include "engine/parallel.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -99,7 +100,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
 
   // Count, scan, fill.
   offset.assign(n + 1, 0);
-#pragma omp parallel for schedule(dynamic, 256)
+#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (grains.frozen[i]) continue;
     std::size_t count = 0;
@@ -115,7 +116,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   begin_step.assign(slots, -1);
   begin_height.assign(slots, 0.0);
 
-#pragma omp parallel for schedule(dynamic, 256)
+#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (grains.frozen[i]) continue;
     std::size_t s = offset[i];
@@ -164,7 +165,7 @@ bool NeighbourList::needs_rebuild(const GrainStore& grains, double skin) {
   const double limit_sq = 0.25 * skin * skin;
   const std::size_t n = grains.size();
   int exceeded = 0;
-#pragma omp parallel for reduction(| : exceeded) schedule(static)
+#pragma omp parallel for reduction(| : exceeded) schedule(static) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     const double dx = grains.x[i] - grains.x_built[i];
     const double dy = grains.y[i] - grains.y_built[i];

@@ -511,6 +511,16 @@ void open_series(Series& s, hid_t file, const std::string& rel, Kind kind, const
   s.time = open("time");
 }
 
+// Lets H5Fopen take a dump whose writer was killed, as `h5clear -s -m` does
+// (library properties without a public setter): clear the "open for
+// writing" flag, and accept a file shorter than its recorded end of
+// allocated space (a chunk allocated but not yet filled when it died).
+void allow_crashed(hid_t fapl, const std::string& path) {
+  hbool_t yes = true;
+  checked(H5Pset(fapl, "clear_status_flags", &yes), path, "cannot ask to clear the status flags");
+  checked(H5Pset(fapl, "skip_eof_check", &yes), path, "cannot ask to skip the end-of-file check");
+}
+
 // After a kill, the end of allocated space recorded in the superblock (EOA)
 // can lag behind chunks the writer had allocated, and the file can end
 // before the unwritten tail of a chunk. Plain readers refuse to read past
@@ -733,8 +743,7 @@ H5mdWriter H5mdWriter::reopen(const std::string& path, std::int64_t last_step) {
     w.file = Handle(f, H5Fclose);
   } else {
     // A writer that was killed leaves the "open for writing" flag set.
-    hbool_t clear = true;
-    checked(H5Pset(fapl.get(), "clear_status_flags", &clear), path, "cannot ask to clear the status flags");
+    allow_crashed(fapl.get(), path);
     f = H5Fopen(path.c_str(), mode, fapl.get());
     if (f < 0) throw InputError(describe(path, "cannot open the dump for appending"));
     w.file = Handle(f, H5Fclose);
@@ -791,8 +800,7 @@ void H5mdWriter::clear_crash_flags(const std::string& path) {
   if (!std::filesystem::exists(path)) throw InputError(path + ": no such file");
   QuietErrors quiet;
   Handle fapl = file_access(path);
-  hbool_t clear = true;
-  checked(H5Pset(fapl.get(), "clear_status_flags", &clear), path, "cannot ask to clear the status flags");
+  allow_crashed(fapl.get(), path);
   const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, fapl.get());
   if (f < 0) throw InputError(describe(path, "cannot open to clear its status flags"));
   Handle file(f, H5Fclose);

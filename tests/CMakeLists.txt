@@ -8,4 +8,6 @@ target_compile_definitions(plugflow_tests PRIVATE
   PLUGFLOW_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   PLUGFLOW_BINARY="$<TARGET_FILE:plugflow>")
 add_dependencies(plugflow_tests plugflow)
-doctest_discover_tests(plugflow_tests)
+# Passive waiting: ctest runs tests side by side, and spinning OpenMP
+# threads of one would starve the other.
+doctest_discover_tests(plugflow_tests PROPERTIES ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE")

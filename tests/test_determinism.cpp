@@ -7,6 +7,7 @@
 #include <numeric>
 #include <random>
 
+#include "engine/parallel.hpp"
 #include "sim_fixtures.hpp"
 
 using namespace plugflow;
@@ -43,6 +44,8 @@ const GrainStore& settled_pile() {
 // Tilts the settled pile to 24 degrees and runs it for `steps`.
 std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion) {
   omp_set_num_threads(threads);
+  const std::size_t threshold = parallel_threshold();
+  parallel_threshold() = 0;  // thread even this small pile
   Simulation sim = falling_pile(0, cohesion);
   sim.grains = settled_pile();
   sim.params.gamma_t = 10.0;
@@ -61,6 +64,7 @@ std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, doub
     s.push_back(v);
   CHECK(2 * o.contacts > static_cast<std::int64_t>(sim.grains.mobile_count()));  // dense: ~0.9 contacts per grain
   omp_set_num_threads(omp_get_num_procs());
+  parallel_threshold() = threshold;
   return s;
 }
 }  // namespace
