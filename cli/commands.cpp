@@ -3,13 +3,19 @@
 #include <omp.h>
 
 #include <filesystem>
+#include <optional>
 #include <fstream>
 #include <iostream>
+#include <sstream>
+#include <system_error>
 
 #include "cli/run_loop.hpp"
 #include "cli/scene_checks.hpp"
 #include "engine/scene_setup.hpp"
 #include "io/build_info.hpp"
+#include "io/checkpoint.hpp"
+#include "io/h5md_writer.hpp"
+#include "io/xdmf_writer.hpp"
 #include "io/input_error.hpp"
 #include "io/lammps_data.hpp"
 #include "io/scene_toml.hpp"
@@ -62,11 +68,63 @@ int check_command(const std::string& scene_path, bool force) {
   }
 }
 
-int run_command(const RunOptions& o) {
-  Scene scene;
-  std::ofstream log;
+namespace {
+
+std::string read_text(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// Runs the loop to its end and reports; shared by run and resume.
+int drive(Simulation& sim, const Scene& scene, const std::string& scene_toml, const std::string& dir,
+          std::ofstream& log, std::unique_ptr<H5mdWriter> dump) {
+  const double start = wall_seconds();
+  const std::int64_t first_step = sim.step;
+  RunLoop loop(sim, scene, scene_toml, dir, log, std::move(dump));
+  if (loop.run() == RunOutcome::interrupted) return 0;
+  const double seconds = wall_seconds() - start;
+  const Observables obs = sim.observe();
+  std::ostringstream done;
+  done << "done: " << sim.step - first_step << " steps in " << seconds << " s, "
+       << static_cast<double>(sim.step - first_step) * static_cast<double>(sim.grains.mobile_count()) / seconds
+       << " grain-steps/s, " << sim.list.builds() << " neighbour builds, energy budget residual "
+       << obs.budget_residual << " (work done by gravity " << obs.work_gravity << ")";
+  std::cerr << done.str() << "\n";
+  log << done.str() << "\n" << std::flush;
+  return 0;
+}
+
+// Turns the failures of a run into the exit status of SPEC 5 and a line in
+// the log and in DIR/run_state.
+template <class Body>
+int guarded(const char* command, const std::string& dir, std::ofstream& log, Body&& body) {
+  auto fail = [&](const std::string& kind, const std::string& what, int status) {
+    std::cerr << "plugflow " << command << ": " << kind << what << "\n";
+    if (log.is_open()) log << kind << what << "\n" << std::flush;
+    if (log.is_open()) write_run_state(dir, "failed");
+    return status;
+  };
   try {
-    scene = read_scene(o.scene_path).scene;
+    return body();
+  } catch (const InputError& e) {
+    return fail("", e.what(), 2);
+  } catch (const NumericalFailure& e) {
+    return fail("numerical failure: ", e.what(), 3);
+  } catch (const CheckpointWriteError& e) {
+    return fail("I/O error: ", e.what(), 1);
+  } catch (const std::system_error& e) {
+    return fail("I/O error: ", e.what(), 1);
+  }
+}
+
+}  // namespace
+
+int run_command(const RunOptions& o) {
+  std::ofstream log;
+  return guarded("run", o.out_dir, log, [&] {
+    Scene scene = read_scene(o.scene_path).scene;
     if (o.threads >= 0) scene.threads = o.threads;
     const int threads = thread_count(scene.threads);
     LammpsData imported;
@@ -74,14 +132,14 @@ int run_command(const RunOptions& o) {
     const SceneEstimates e = estimate(scene, static_cast<std::int64_t>(imported.grains.size()), threads);
     if (dt_above_limit(scene, e, std::cerr) && !o.force) return 2;
     prepare_output_dir(o.out_dir, o.overwrite);
-    std::ofstream(o.out_dir + "/scene.toml") << scene_to_toml(scene);
+    const std::string scene_toml = scene_to_toml(scene);
+    std::ofstream(o.out_dir + "/scene.toml") << scene_toml;
     log.open(o.out_dir + "/log.txt");
     log << build_stamp() << "\nscene " << o.scene_path << "\noutput " << o.out_dir << "\nthreads " << threads
         << "\n";
     print_estimates(log, scene, e);
     log << std::flush;
     std::cerr << "plugflow: " << o.scene_path << " -> " << o.out_dir << " on " << threads << " thread(s)\n";
-
     auto progress = [&](const std::string& line) {
       std::cerr << line << "\n";
       log << line << "\n" << std::flush;
@@ -91,27 +149,50 @@ int run_command(const RunOptions& o) {
     progress("grains: " + std::to_string(sim.grains.size()) + " (" + std::to_string(sim.grains.mobile_count()) +
              " mobile)");
     sim.setup();
-    const double start = wall_seconds();
-    RunLoop loop(sim, scene, o.out_dir, log);
-    loop.run();
-    const double seconds = wall_seconds() - start;
-    const Observables obs = sim.observe();
-    std::ostringstream done;
-    done << "done: " << sim.step << " steps in " << seconds << " s, "
-         << static_cast<double>(sim.step) * static_cast<double>(sim.grains.mobile_count()) / seconds
-         << " grain-steps/s, " << sim.list.builds() << " neighbour builds, energy budget residual "
-         << obs.budget_residual << " (work done by gravity " << obs.work_gravity << ")";
-    progress(done.str());
-    return 0;
-  } catch (const InputError& e) {
-    std::cerr << "plugflow run: " << e.what() << "\n";
-    if (log.is_open()) log << "error: " << e.what() << "\n";
-    return 2;
-  } catch (const NumericalFailure& e) {
-    std::cerr << "plugflow run: numerical failure: " << e.what() << "\n";
-    if (log.is_open()) log << "numerical failure: " << e.what() << "\n";
-    return 3;
-  }
+    auto dump = std::make_unique<H5mdWriter>(o.out_dir + "/dump.h5", sim.box, sim.grains.size());
+    return drive(sim, scene, scene_toml, o.out_dir, log, std::move(dump));
+  });
+}
+
+int resume_command(const std::string& dir, int threads_option) {
+  std::ofstream log;
+  return guarded("resume", dir, log, [&] {
+    const std::string scene_path = dir + "/scene.toml";
+    if (!fs::exists(scene_path)) throw InputError(dir + ": not a plugflow run directory (no scene.toml)");
+    Scene scene = read_scene(scene_path).scene;
+    const std::string scene_toml = read_text(scene_path);
+    if (threads_option >= 0) scene.threads = threads_option;
+    const int threads = thread_count(scene.threads);
+    const std::vector<std::string> candidates = list_checkpoints(dir);
+    if (candidates.empty())
+      throw InputError(dir + "/checkpoints: no checkpoint to resume from (the run was never checkpointed; start it "
+                             "again with plugflow run)");
+    std::optional<CheckpointState> state;
+    for (const std::string& path : candidates) {
+      try {
+        state = read_checkpoint(path);
+        break;
+      } catch (const CheckpointError& e) {
+        if (e.foreign) throw InputError(e.what());
+        std::cerr << "plugflow resume: warning: skipping " << e.what() << "\n";
+      }
+    }
+    if (!state) throw InputError(dir + "/checkpoints: no valid checkpoint (all " + std::to_string(candidates.size()) + " are damaged)");
+    const std::string used = checkpoint_path(dir, state->step);
+    if (state->scene_toml != scene_toml)
+      throw InputError(used + ": the checkpoint was written for another scene than " + scene_path +
+                       " (the scene file was changed or the checkpoint comes from another run)");
+    log.open(dir + "/log.txt", std::ios::app);
+    log << build_stamp() << "\nresume from " << used << " at step " << state->step << " on " << threads
+        << " thread(s)\n" << std::flush;
+    std::cerr << "plugflow: resuming " << dir << " from step " << state->step << " (" << used << ") on " << threads
+              << " thread(s)\n";
+    const std::int64_t step = state->step;
+    Simulation sim = restore_checkpoint(std::move(*state), scene.contact);
+    auto dump = std::make_unique<H5mdWriter>(H5mdWriter::reopen(dir + "/dump.h5", step));
+    write_xdmf(dir + "/dump.xmf", "dump.h5", sim.grains.size(), dump->frame_times());
+    return drive(sim, scene, scene_toml, dir, log, std::move(dump));
+  });
 }
 
 }  // namespace plugflow

@@ -13,5 +13,6 @@ struct RunOptions {
 
 int run_command(const RunOptions& options);
 int check_command(const std::string& scene_path, bool force);
+int resume_command(const std::string& run_dir, int threads);
 
 }  // namespace plugflow

@@ -20,6 +20,13 @@ int main(int argc, char** argv) {
   run_cmd->add_flag("--force", run.force, "run even if dt is above the stability limit");
   run_cmd->add_flag("--overwrite", run.overwrite, "replace a non-empty output directory");
 
+  std::string resume_dir;
+  int resume_threads = -1;
+  auto* resume_cmd = app.add_subcommand("resume", "continue a run from its newest valid checkpoint");
+  resume_cmd->add_option("dir", resume_dir, "run directory")->required();
+  resume_cmd->add_option("--threads", resume_threads, "OpenMP threads (may differ from the first run)")
+      ->check(CLI::PositiveNumber);
+
   std::string check_scene;
   bool check_force = false;
   auto* check_cmd = app.add_subcommand("check", "validate a scene and print estimates without running");
@@ -34,5 +41,6 @@ int main(int argc, char** argv) {
   }
   if (*run_cmd) return plugflow::run_command(run);
   if (*check_cmd) return plugflow::check_command(check_scene, check_force);
+  if (*resume_cmd) return plugflow::resume_command(resume_dir, resume_threads);
   return 2;
 }

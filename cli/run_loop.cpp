@@ -3,14 +3,19 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <csignal>
+#include <fstream>
+#include <limits>
 #include <cmath>
 #include <cstdio>
 #include <iomanip>
 #include <iostream>
 #include <sstream>
 
+#include "cli/signals.hpp"
 #include "engine/integrator.hpp"
 #include "engine/scene_setup.hpp"
+#include "io/checkpoint.hpp"
 #include "io/h5md_writer.hpp"
 #include "io/xdmf_writer.hpp"
 
@@ -31,10 +36,16 @@ std::string hms(double seconds) {
 }
 }  // namespace
 
-RunLoop::RunLoop(Simulation& sim, const Scene& scene, const std::string& out_dir, std::ostream& log)
-    : sim_(sim), scene_(scene), out_dir_(out_dir), log_(log) {
-  dump_ = std::make_unique<H5mdWriter>(out_dir_ + "/dump.h5", sim_.box, sim_.grains.size());
+void write_run_state(const std::string& out_dir, const std::string& state) {
+  const std::string path = out_dir + "/run_state", temporary = path + ".tmp";
+  std::ofstream(temporary) << state << "\n";
+  std::rename(temporary.c_str(), path.c_str());
 }
+
+RunLoop::RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, std::string out_dir, std::ostream& log,
+                 std::unique_ptr<H5mdWriter> dump)
+    : sim_(sim), scene_(scene), scene_toml_(std::move(scene_toml)), out_dir_(std::move(out_dir)), log_(log),
+      dump_(std::move(dump)) {}
 
 RunLoop::~RunLoop() = default;
 
@@ -46,12 +57,38 @@ std::int64_t RunLoop::end_step() const {
 
 void RunLoop::write_frame(const std::vector<double>& virial) {
   dump_->write_frame(sim_.step, sim_.time(), sim_.grains, virial);
-  frame_times_.push_back(sim_.time());
-  dump_->flush();
-  write_xdmf(out_dir_ + "/dump.xmf", "dump.h5", sim_.grains.size(), frame_times_);
+  write_xdmf(out_dir_ + "/dump.xmf", "dump.h5", sim_.grains.size(), dump_->frame_times());
 }
 
-void RunLoop::write_thermo() { dump_->write_observables(sim_.observe()); }
+void RunLoop::say(const std::string& line) {
+  std::cerr << (isatty(STDERR_FILENO) ? "\n" : "") << line << "\n";
+  log_ << line << "\n" << std::flush;
+}
+
+void RunLoop::checkpoint(const std::string& why) {
+  if (sim_.step == last_checkpoint_step_) return;
+  // Everything up to this step reaches the dump before the checkpoint names it.
+  dump_->flush();
+  const double start = wall_seconds();
+  const std::string path = checkpoint_path(out_dir_, sim_.step);
+  try {
+    write_checkpoint(path, capture_checkpoint(sim_, scene_toml_));
+  } catch (const CheckpointWriteError& e) {
+    const std::vector<std::string> previous = list_checkpoints(out_dir_);
+    throw CheckpointWriteError(std::string(e.what()) + "; " +
+                                          (previous.empty() ? std::string("no earlier checkpoint exists")
+                                                            : "the previous checkpoint " + previous.front() +
+                                                                  " is intact") +
+                                          "; the run stopped rather than go on without checkpoints");
+  }
+  prune_checkpoints(out_dir_, scene_.keep_checkpoints);
+  last_checkpoint_step_ = sim_.step;
+  wall_last_checkpoint_ = wall_seconds();
+  std::ostringstream line;
+  line << "checkpoint at step " << sim_.step << " (" << why << ", " << std::setprecision(3)
+       << wall_last_checkpoint_ - start << " s): " << path;
+  log_ << line.str() << "\n" << std::flush;
+}
 
 void RunLoop::progress(bool final) {
   const double now = wall_seconds();
@@ -74,36 +111,55 @@ void RunLoop::progress(bool final) {
   log_ << line.str() << "\n" << std::flush;
 }
 
-void RunLoop::run() {
-  wall_start_ = wall_last_progress_ = wall_seconds();
+RunOutcome RunLoop::run() {
+  signals::install();
+  write_run_state(out_dir_, "running");
+  wall_start_ = wall_last_progress_ = wall_last_checkpoint_ = wall_seconds();
   step_start_ = sim_.step;
   std::vector<double> virial;
   if (sim_.step == 0) {
     write_frame(sim_.initial_virial);
-    write_thermo();
+    dump_->write_observables(sim_.observe());
   }
+  const double checkpoint_seconds = 60.0 * scene_.checkpoint_minutes;
   while (end_step() < 0 || sim_.step < end_step()) {
+    if (const int sig = signals::stop_requested()) {
+      checkpoint(std::string("signal ") + (sig == SIGINT ? "SIGINT" : "SIGTERM"));
+      progress(true);
+      std::ostringstream line;
+      line << "stopped by " << (sig == SIGINT ? "SIGINT" : "SIGTERM") << " at step " << sim_.step
+           << " after writing a checkpoint; continue with: plugflow resume " << out_dir_;
+      say(line.str());
+      write_run_state(out_dir_, "interrupted");
+      return RunOutcome::interrupted;
+    }
     const std::int64_t next = sim_.step + 1;
-    const bool dump = scene_.dump_every > 0 && next % scene_.dump_every == 0;
     const bool last = end_step() >= 0 && next == end_step();
+    const bool dump = scene_.dump_every > 0 && next % scene_.dump_every == 0;
     const bool thermo = next % scene_.thermo_every == 0 || last;
     sim_.advance(thermo || dump, dump ? &virial : nullptr);
-    if (thermo) write_thermo();
+    if (thermo) dump_->write_observables(sim_.observe());
     if (dump) write_frame(virial);
-    if (end_step() < 0 && thermo) {
-      if (settle_finished(sim_, scene_, kinetic_energy(sim_.grains).total())) {
-        sim_.settings.tilt_step = sim_.step;
-        std::ostringstream msg;
-        msg << "pile settled at step " << sim_.step << " (t = " << sim_.time() << " tau); gravity tilted to "
-            << scene_.angle_deg << " degrees; " << scene_.steps << " flow steps follow";
-        std::cerr << (isatty(STDERR_FILENO) ? "\n" : "") << msg.str() << "\n";
-        log_ << msg.str() << "\n";
-      }
+    if (end_step() < 0 && thermo && settle_finished(sim_, scene_, kinetic_energy(sim_.grains).total())) {
+      sim_.settings.tilt_step = sim_.step;
+      std::ostringstream msg;
+      msg << "pile settled at step " << sim_.step << " (t = " << sim_.time() << " tau); gravity tilted to "
+          << scene_.angle_deg << " degrees; " << scene_.steps << " flow steps follow";
+      say(msg.str());
+    }
+    if (scene_.checkpoint_every > 0 && sim_.step % scene_.checkpoint_every == 0) checkpoint("every " + std::to_string(scene_.checkpoint_every) + " steps");
+    else if (checkpoint_seconds > 0 && wall_seconds() - wall_last_checkpoint_ >= checkpoint_seconds) checkpoint("wall-time cadence");
+    if (signals::take_checkpoint_request()) {
+      checkpoint("SIGUSR1");
+      say("checkpoint written on SIGUSR1 at step " + std::to_string(sim_.step) + "; the run goes on");
     }
     progress(false);
   }
+  checkpoint("end of run");
   dump_->flush();
   progress(true);
+  write_run_state(out_dir_, "finished");
+  return RunOutcome::finished;
 }
 
 }  // namespace plugflow

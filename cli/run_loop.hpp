@@ -1,9 +1,10 @@
 #pragma once
 // Drives a Simulation to the end of its scene: settling, tilt, flow, with
-// the dump, observables, log and progress line at their cadences.
+// the dump, observables, checkpoints, log and progress line at their
+// cadences, and stops cleanly (with a checkpoint) on SIGTERM / SIGINT.
 #include <cstdint>
-#include <fstream>
 #include <memory>
+#include <ostream>
 #include <string>
 
 #include "engine/scene.hpp"
@@ -13,29 +14,37 @@ namespace plugflow {
 
 class H5mdWriter;
 
+enum class RunOutcome { finished, interrupted };
+
 class RunLoop {
  public:
-  RunLoop(Simulation& sim, const Scene& scene, const std::string& out_dir, std::ostream& log);
+  // scene_toml: the resolved scene as written to DIR/scene.toml (it goes
+  // into every checkpoint, so a resume can tell it is the same scene).
+  RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, std::string out_dir, std::ostream& log,
+          std::unique_ptr<H5mdWriter> dump);
   ~RunLoop();
-  // Runs until the scene's end; throws NumericalFailure.
-  void run();
+  // Runs until the scene's end or a stop signal; throws NumericalFailure,
+  // and CheckpointWriteError when a checkpoint cannot be written.
+  RunOutcome run();
 
  private:
   void write_frame(const std::vector<double>& virial);
-  void write_thermo();
+  void checkpoint(const std::string& why);
   void progress(bool final);
+  void say(const std::string& line);
   std::int64_t end_step() const;
 
   Simulation& sim_;
   const Scene& scene_;
-  std::string out_dir_;
+  std::string scene_toml_, out_dir_;
   std::ostream& log_;
   std::unique_ptr<H5mdWriter> dump_;
-  std::vector<double> frame_times_;
-  double wall_start_ = 0, wall_last_progress_ = 0;
-  std::int64_t step_start_ = 0;
+  double wall_start_ = 0, wall_last_progress_ = 0, wall_last_checkpoint_ = 0;
+  std::int64_t step_start_ = 0, last_checkpoint_step_ = -1;
 };
 
 double wall_seconds();
+// DIR/run_state: running, interrupted, finished or failed.
+void write_run_state(const std::string& out_dir, const std::string& state);
 
 }  // namespace plugflow

@@ -1,0 +1,261 @@
+#include "io/checkpoint.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cereal/archives/binary.hpp>
+#include <cereal/types/string.hpp>
+#include <cereal/types/vector.hpp>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <system_error>
+
+#include "io/build_info.hpp"
+
+namespace fs = std::filesystem;
+
+namespace plugflow {
+
+// cereal serialisation of the engine's plain state, field by field.
+template <class Archive>
+void serialize(Archive& ar, GrainStore& g) {
+  g.for_each_field([&](std::string_view, auto& field) { ar(field); });
+}
+template <class Archive>
+void serialize(Archive& ar, ContactRecord& r) {
+  ar(r.id_a, r.id_b, r.ux, r.uy, r.uz, r.begin_step, r.begin_height);
+}
+template <class Archive>
+void serialize(Archive& ar, ContactEnd& e) {
+  ar(e.id_a, e.id_b, e.begin_step, e.end_step, e.begin_height, e.end_height);
+}
+template <class Archive>
+void serialize(Archive& ar, SimulationSettings& s) {
+  ar(s.dt, s.gravity_g, s.angle_deg, s.tilt_step, s.skin, s.sort_every_builds, s.runaway_overlap, s.log_contacts);
+}
+template <class Archive>
+void serialize(Archive& ar, EnergyBudget& b) {
+  ar(b.work_gravity, b.work_normal_spring, b.work_normal_damping, b.work_tangential, b.work_cohesion,
+     b.initial_kinetic, b.initial_telescoping);
+}
+template <class Archive>
+void serialize(Archive& ar, EnergyTally& t) {
+  ar(t.work_gravity, t.work_normal_spring, t.work_normal_damping, t.work_tangential, t.work_cohesion, t.pending,
+     t.telescoping, t.max_overlap, t.energy_normal_spring, t.energy_tangential_spring, t.energy_cohesion, t.contacts);
+}
+template <class Archive>
+void serialize(Archive& ar, Box& b) {
+  ar(b.lx, b.ly);
+}
+template <class Archive>
+void serialize(Archive& ar, CheckpointState& s) {
+  ar(s.scene_toml, s.box, s.step, s.settings, s.grains, s.contacts, s.neighbour_builds, s.budget, s.last_tally,
+     s.last_measured, s.pending_contact_ends, s.contact_log_rows);
+}
+
+namespace {
+
+constexpr char kMagic[16] = "PLUGFLOW-CKPT\n";
+
+// FNV-1a over 64-bit words (then the tail bytes): detects flipped bytes and
+// truncation at about 1 GB/s.
+std::uint64_t checksum(const std::string& bytes) {
+  std::uint64_t h = 1469598103934665603ULL;
+  const std::size_t words = bytes.size() / 8;
+  for (std::size_t k = 0; k < words; ++k) {
+    std::uint64_t w;
+    std::memcpy(&w, bytes.data() + 8 * k, 8);
+    h = (h ^ w) * 1099511628211ULL;
+  }
+  for (std::size_t k = 8 * words; k < bytes.size(); ++k)
+    h = (h ^ static_cast<unsigned char>(bytes[k])) * 1099511628211ULL;
+  return h;
+}
+
+template <class T>
+void append_raw(std::string& out, const T& value) {
+  out.append(reinterpret_cast<const char*>(&value), sizeof(T));
+}
+
+[[noreturn]] void fail_io(const std::string& what, const std::string& path, int err) {
+  throw CheckpointWriteError(what + " " + path + ": " + std::strerror(err));
+}
+
+void write_all(int fd, const char* data, std::size_t size, const std::string& path) {
+  // Fault injection for tests: PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC=K makes
+  // the K-th checkpoint of this process run out of disk space half-way.
+  static int writes = 0;
+  ++writes;
+  std::size_t limit = size;
+  if (const char* k = std::getenv("PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC"); k && std::atoi(k) == writes)
+    limit = size / 2;
+  std::size_t done = 0;
+  while (done < size) {
+    if (done >= limit) fail_io("writing checkpoint", path, ENOSPC);
+    const ssize_t n = ::write(fd, data + done, std::min(size - done, limit - done));
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      fail_io("writing checkpoint", path, errno);
+    }
+    done += static_cast<std::size_t>(n);
+  }
+}
+
+void sync_directory(const fs::path& dir) {
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd < 0) fail_io("opening folder", dir.string(), errno);
+  const int rc = ::fsync(fd);
+  const int err = errno;
+  ::close(fd);
+  if (rc != 0) fail_io("flushing folder", dir.string(), err);
+}
+
+}  // namespace
+
+CheckpointState capture_checkpoint(const Simulation& sim, const std::string& scene_toml,
+                                   std::int64_t contact_log_rows) {
+  CheckpointState s;
+  s.scene_toml = scene_toml;
+  s.box = sim.box;
+  s.step = sim.step;
+  s.settings = sim.settings;
+  s.grains = sim.grains;
+  s.contacts = sim.list.extract_history(sim.grains).records();
+  s.neighbour_builds = sim.list.builds();
+  s.budget = sim.budget;
+  s.last_tally = sim.last_tally;
+  s.last_measured = sim.last_measured;
+  s.pending_contact_ends = sim.ended_contacts;
+  s.contact_log_rows = contact_log_rows;
+  return s;
+}
+
+Simulation restore_checkpoint(CheckpointState state, const ContactParams& params) {
+  Simulation sim;
+  sim.box = state.box;
+  sim.params = params;
+  sim.settings = state.settings;
+  sim.grains = std::move(state.grains);
+  sim.step = state.step;
+  sim.budget = state.budget;
+  sim.last_tally = state.last_tally;
+  sim.last_measured = state.last_measured;
+  sim.ended_contacts = std::move(state.pending_contact_ends);
+  sim.list.set_builds(state.neighbour_builds);
+  sim.restore_list(ContactTable(std::move(state.contacts)));
+  return sim;
+}
+
+void write_checkpoint(const std::string& path, const CheckpointState& state) {
+  std::ostringstream payload_stream(std::ios::binary);
+  {
+    cereal::BinaryOutputArchive archive(payload_stream);
+    archive(const_cast<CheckpointState&>(state));
+  }
+  const std::string payload = payload_stream.str();
+  const std::string stamp = build_stamp();
+  std::string header(kMagic, sizeof kMagic);
+  append_raw(header, kCheckpointFormatVersion);
+  append_raw(header, static_cast<std::uint32_t>(stamp.size()));
+  header += stamp;
+  append_raw(header, static_cast<std::uint64_t>(payload.size()));
+  append_raw(header, checksum(payload));
+
+  const fs::path target(path);
+  std::error_code made;
+  if (!target.parent_path().empty()) fs::create_directories(target.parent_path(), made);
+  if (made) fail_io("creating folder", target.parent_path().string(), made.value());
+  std::string temporary_name = target.filename().string();
+  temporary_name.insert(0, 1, '.');
+  temporary_name.append(".tmp");
+  const fs::path temporary = target.parent_path() / temporary_name;
+  const int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (fd < 0) fail_io("creating checkpoint", temporary.string(), errno);
+  try {
+    write_all(fd, header.data(), header.size(), temporary.string());
+    write_all(fd, payload.data(), payload.size(), temporary.string());
+    if (::fsync(fd) != 0) fail_io("flushing checkpoint", temporary.string(), errno);
+  } catch (...) {
+    ::close(fd);
+    std::error_code ec;
+    fs::remove(temporary, ec);
+    throw;
+  }
+  if (::close(fd) != 0) fail_io("closing checkpoint", temporary.string(), errno);
+  if (::rename(temporary.c_str(), target.c_str()) != 0) fail_io("renaming checkpoint to", target.string(), errno);
+  sync_directory(target.parent_path().empty() ? fs::path(".") : target.parent_path());
+}
+
+CheckpointState read_checkpoint(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw CheckpointError(path + ": cannot open the checkpoint");
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::size_t at = 0;
+  auto take = [&](void* out, std::size_t n, const char* what) {
+    if (at + n > bytes.size())
+      throw CheckpointError(path + ": truncated checkpoint (file ends inside the " + std::string(what) + ")");
+    std::memcpy(out, bytes.data() + at, n);
+    at += n;
+  };
+  char magic[sizeof kMagic];
+  take(magic, sizeof magic, "header");
+  if (std::memcmp(magic, kMagic, sizeof kMagic) != 0) throw CheckpointError(path + ": not a plugflow checkpoint");
+  std::uint32_t version = 0, stamp_size = 0;
+  take(&version, sizeof version, "header");
+  if (version != kCheckpointFormatVersion)
+    throw CheckpointError(path + ": checkpoint format version " + std::to_string(version) + ", this build reads " +
+                              std::to_string(kCheckpointFormatVersion),
+                          true);
+  take(&stamp_size, sizeof stamp_size, "header");
+  if (stamp_size > 4096) throw CheckpointError(path + ": corrupted checkpoint header");
+  std::string stamp(stamp_size, '\0');
+  take(stamp.data(), stamp_size, "header");
+  std::uint64_t payload_size = 0, expected = 0;
+  take(&payload_size, sizeof payload_size, "header");
+  take(&expected, sizeof expected, "header");
+  if (bytes.size() - at != payload_size)
+    throw CheckpointError(path + ": truncated checkpoint: " + std::to_string(bytes.size() - at) + " of " +
+                          std::to_string(payload_size) + " payload bytes (written by " + stamp + ")");
+  const std::string payload = bytes.substr(at);
+  if (checksum(payload) != expected)
+    throw CheckpointError(path + ": checkpoint checksum mismatch: the file is corrupted (written by " + stamp + ")");
+  CheckpointState state;
+  try {
+    std::istringstream payload_stream(payload, std::ios::binary);
+    cereal::BinaryInputArchive archive(payload_stream);
+    archive(state);
+  } catch (const std::exception& e) {
+    throw CheckpointError(path + ": unreadable checkpoint payload: " + e.what());
+  }
+  return state;
+}
+
+std::string checkpoint_path(const std::string& run_dir, std::int64_t step) {
+  char name[64];
+  std::snprintf(name, sizeof name, "ckpt_%012lld.pfck", static_cast<long long>(step));
+  return (fs::path(run_dir) / "checkpoints" / name).string();
+}
+
+std::vector<std::string> list_checkpoints(const std::string& run_dir) {
+  std::vector<std::string> found;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(fs::path(run_dir) / "checkpoints", ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name.rfind("ckpt_", 0) == 0 && entry.path().extension() == ".pfck") found.push_back(entry.path().string());
+  }
+  std::sort(found.rbegin(), found.rend());  // zero-padded steps: newest first
+  return found;
+}
+
+void prune_checkpoints(const std::string& run_dir, int keep) {
+  const std::vector<std::string> all = list_checkpoints(run_dir);
+  std::error_code ec;
+  for (std::size_t k = static_cast<std::size_t>(std::max(keep, 1)); k < all.size(); ++k) fs::remove(all[k], ec);
+}
+
+}  // namespace plugflow

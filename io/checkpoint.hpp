@@ -1,0 +1,67 @@
+#pragma once
+// Checkpoints: the full state a run needs to continue bit for bit (SPEC 5,
+// issue 3), in a cereal binary payload behind a header with a magic string,
+// a format version, the build that wrote it and a checksum over the payload.
+//
+// A file is written to a temporary name in the same folder, flushed to disk,
+// renamed into place and the folder flushed, so a checkpoint either exists
+// whole or not at all.
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "engine/simulation.hpp"
+
+namespace plugflow {
+
+inline constexpr std::uint32_t kCheckpointFormatVersion = 1;
+
+// Everything the next step depends on, beyond the scene itself.
+struct CheckpointState {
+  std::string scene_toml;  // the resolved scene the run was started with
+  Box box;                 // periodic lengths (from the scene or its data file)
+  std::int64_t step = 0;
+  SimulationSettings settings;
+  GrainStore grains;  // all fields, in storage order (forces and x_built included)
+  std::vector<ContactRecord> contacts;  // tangential history keyed by id pairs
+  std::int64_t neighbour_builds = 0;
+  EnergyBudget budget;
+  EnergyTally last_tally, last_measured;
+  std::vector<ContactEnd> pending_contact_ends;  // ended, not yet in the contact log
+  std::int64_t contact_log_rows = 0;             // rows of contacts.h5 that belong to this state
+};
+
+// A checkpoint that cannot be used: unreadable, truncated, corrupted, of
+// another format version. The message names the file and what is wrong.
+struct CheckpointError : std::runtime_error {
+  bool foreign;  // sound, but of another format version: not to be skipped silently
+  explicit CheckpointError(const std::string& what, bool other_format = false)
+      : std::runtime_error(what), foreign(other_format) {}
+};
+
+CheckpointState capture_checkpoint(const Simulation& sim, const std::string& scene_toml,
+                                   std::int64_t contact_log_rows = 0);
+// Rebuilds the simulation (list, history, budget) from a checkpoint;
+// params come from the scene.
+Simulation restore_checkpoint(CheckpointState state, const ContactParams& params);
+
+// A checkpoint could not be written (disk full, permissions, ...).
+struct CheckpointWriteError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Writes atomically (creating the folder); throws CheckpointWriteError on any
+// I/O failure (the temporary file is removed; existing checkpoints are never
+// touched).
+void write_checkpoint(const std::string& path, const CheckpointState& state);
+// Reads and verifies; throws CheckpointError.
+CheckpointState read_checkpoint(const std::string& path);
+
+// DIR/checkpoints/ckpt_<step>.pfck, newest first.
+std::vector<std::string> list_checkpoints(const std::string& run_dir);
+std::string checkpoint_path(const std::string& run_dir, std::int64_t step);
+// Deletes all but the newest `keep` checkpoints.
+void prune_checkpoints(const std::string& run_dir, int keep);
+
+}  // namespace plugflow
