@@ -36,6 +36,7 @@ add_subdirectory(engine)
 add_subdirectory(io)
 add_subdirectory(analysis)
 add_subdirectory(cli)
+add_subdirectory(bench)
 
 if(PLUGFLOW_TESTS)
   enable_testing()

@@ -124,9 +124,10 @@ int guarded(const char* command, const std::string& dir, std::ofstream& log, Bod
 int run_command(const RunOptions& o) {
   std::ofstream log;
   return guarded("run", o.out_dir, log, [&] {
-    Scene scene = read_scene(o.scene_path).scene;
-    if (o.threads >= 0) scene.threads = o.threads;
-    const int threads = thread_count(scene.threads);
+    const Scene scene = read_scene(o.scene_path).scene;
+    // --threads is not part of the scene: the same scene on any thread count
+    // is the same run, bit for bit, and its checkpoints say so.
+    const int threads = thread_count(o.threads >= 0 ? o.threads : scene.threads);
     LammpsData imported;
     if (scene.imports_grains()) imported = read_lammps_data(scene.lammps_data, scene.frozen_types);
     const SceneEstimates e = estimate(scene, static_cast<std::int64_t>(imported.grains.size()), threads);
@@ -159,10 +160,9 @@ int resume_command(const std::string& dir, int threads_option) {
   return guarded("resume", dir, log, [&] {
     const std::string scene_path = dir + "/scene.toml";
     if (!fs::exists(scene_path)) throw InputError(dir + ": not a plugflow run directory (no scene.toml)");
-    Scene scene = read_scene(scene_path).scene;
+    const Scene scene = read_scene(scene_path).scene;
     const std::string scene_toml = read_text(scene_path);
-    if (threads_option >= 0) scene.threads = threads_option;
-    const int threads = thread_count(scene.threads);
+    const int threads = thread_count(threads_option >= 0 ? threads_option : scene.threads);
     const std::vector<std::string> candidates = list_checkpoints(dir);
     if (candidates.empty())
       throw InputError(dir + "/checkpoints: no checkpoint to resume from (the run was never checkpointed; start it "

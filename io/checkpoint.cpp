@@ -86,14 +86,8 @@ void append_raw(std::string& out, const T& value) {
   throw CheckpointWriteError(what + " " + path + ": " + std::strerror(err));
 }
 
-void write_all(int fd, const char* data, std::size_t size, const std::string& path) {
-  // Fault injection for tests: PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC=K makes
-  // the K-th checkpoint of this process run out of disk space half-way.
-  static int writes = 0;
-  ++writes;
-  std::size_t limit = size;
-  if (const char* k = std::getenv("PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC"); k && std::atoi(k) == writes)
-    limit = size / 2;
+// limit: bytes after which the write fails as if the disk were full.
+void write_all(int fd, const char* data, std::size_t size, const std::string& path, std::size_t limit) {
   std::size_t done = 0;
   while (done < size) {
     if (done >= limit) fail_io("writing checkpoint", path, ENOSPC);
@@ -176,9 +170,16 @@ void write_checkpoint(const std::string& path, const CheckpointState& state) {
   const fs::path temporary = target.parent_path() / temporary_name;
   const int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   if (fd < 0) fail_io("creating checkpoint", temporary.string(), errno);
+  // Fault injection for tests: PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC=K makes
+  // the K-th checkpoint of this process run out of disk space half-way.
+  static int checkpoints_written = 0;
+  ++checkpoints_written;
+  std::size_t limit = payload.size();
+  if (const char* k = std::getenv("PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC"); k && std::atoi(k) == checkpoints_written)
+    limit = payload.size() / 2;
   try {
-    write_all(fd, header.data(), header.size(), temporary.string());
-    write_all(fd, payload.data(), payload.size(), temporary.string());
+    write_all(fd, header.data(), header.size(), temporary.string(), header.size());
+    write_all(fd, payload.data(), payload.size(), temporary.string(), limit);
     if (::fsync(fd) != 0) fail_io("flushing checkpoint", temporary.string(), errno);
   } catch (...) {
     ::close(fd);

@@ -11,3 +11,5 @@ add_dependencies(plugflow_tests plugflow)
 # Passive waiting: ctest runs tests side by side, and spinning OpenMP
 # threads of one would starve the other.
 doctest_discover_tests(plugflow_tests PROPERTIES ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE")
+add_test(NAME "slurm: job script runs, resumes and requeues (stub sbatch/scontrol)"
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/test_sbatch.sh ${CMAKE_SOURCE_DIR}/tools/slurm/plugflow.sbatch)

@@ -1,5 +1,6 @@
 #pragma once
 // Runs the plugflow binary as a user would and captures what it says.
+#include <fcntl.h>
 #include <sys/wait.h>
 
 #include <cstdlib>
@@ -47,5 +48,46 @@ struct ScratchDir {
     return (path / name).string();
   }
 };
+
+}  // namespace plugflow::testing
+
+#include <spawn.h>
+#include <csignal>
+#include <vector>
+
+extern char** environ;
+
+namespace plugflow::testing {
+
+// Starts plugflow in the background (output to log_path); returns its pid.
+inline pid_t spawn_plugflow(const std::vector<std::string>& args, const std::string& log_path) {
+  std::vector<std::string> argv_s{PLUGFLOW_BINARY};
+  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : argv_s) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  pid_t pid = -1;
+  posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  return pid;
+}
+
+// Waits for a spawned process; returns its exit status, or -signal if killed.
+inline int wait_plugflow(pid_t pid) {
+  int raw = 0;
+  waitpid(pid, &raw, 0);
+  return WIFEXITED(raw) ? WEXITSTATUS(raw) : -WTERMSIG(raw);
+}
+
+inline std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
 
 }  // namespace plugflow::testing

@@ -49,7 +49,7 @@ die() { say "error: $2"; exit "$1"; }
 
 # ---------------------------------------------------------------- arguments
 case "${1:-}" in
-  -h|--help) sed -n '12,44p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+  -h|--help) sed -n '12,42p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
 esac
 scene=${PLUGFLOW_SCENE:-}
 dir=${PLUGFLOW_DIR:-}
@@ -104,7 +104,7 @@ restart_count() {
   if [[ -n ${SLURM_RESTART_COUNT:-} ]]; then
     printf '%s' "$SLURM_RESTART_COUNT"; return
   fi
-  local k v fjob= fn=0
+  local k v fjob='' fn=0
   if [[ -f $restart_file ]]; then
     while IFS='=' read -r k v; do
       case $k in job_id) fjob=$v ;; restarts) fn=$v ;; esac
@@ -216,9 +216,10 @@ requeue() {  # $1: why
       say "decision: $1, but Slurm is already ending this job (JobState=$jstate: scancel, time limit or preemption): not requeueing here (a preempted --requeue job is requeued by Slurm); $resubmit_hint"
       exit 0 ;;
   esac
-  printf 'job_id=%s\nrestarts=%s\n' "$job" "$((restarts + 1))" >"$restart_file.tmp" &&
-    mv -f "$restart_file.tmp" "$restart_file" ||
+  if ! { printf 'job_id=%s\nrestarts=%s\n' "$job" "$((restarts + 1))" >"$restart_file.tmp" &&
+          mv -f "$restart_file.tmp" "$restart_file"; }; then
     say "warning: could not write $restart_file"
+  fi
   say "decision: $1: requeueing job $job (restart $((restarts + 1)) of at most $max_restarts)"
   if scontrol requeue "$job"; then
     exit 0

@@ -1,0 +1,3 @@
+# Benchmarks: programs that print a table; scripts beside them run them.
+add_executable(checkpoint_speed checkpoint_speed.cpp)
+target_link_libraries(checkpoint_speed PRIVATE plugflow_io)

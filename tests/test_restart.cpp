@@ -1,0 +1,228 @@
+// Checkpoint and restart as a user meets them (issue 3): a run interrupted by
+// a signal or killed, then resumed, ends bit for bit where the straight run
+// ends; damaged, foreign and missing checkpoints are named; a full disk stops
+// the run with the previous checkpoint intact.
+#include <doctest/doctest.h>
+
+#include <chrono>
+#include <map>
+#include <memory>
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <thread>
+
+#include "cli_runner.hpp"
+#include "io/checkpoint.hpp"
+
+using namespace plugflow;
+using namespace plugflow::testing;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string scene(const std::string& name) { return std::string(PLUGFLOW_TEST_DATA) + "/restart/" + name; }
+
+std::string final_checkpoint(const fs::path& dir) {
+  const auto all = list_checkpoints(dir.string());
+  return all.empty() ? std::string() : read_file(all.front());
+}
+
+bool same_dumps(const fs::path& a, const fs::path& b) {
+  const std::string command = "/usr/bin/python3 " + std::string(PLUGFLOW_SOURCE_DIR) + "/tests/tools/compare_dumps.py " +
+                              (a / "dump.h5").string() + " " + (b / "dump.h5").string() + " > /dev/null";
+  return std::system(command.c_str()) == 0;
+}
+
+// Bitwise the same end state (final checkpoint: grains, forces, history,
+// budget) and the same dump (every frame and observables row).
+void check_same_run(const fs::path& reference, const fs::path& other) {
+  CHECK(read_file((other / "run_state").string()) == "finished\n");
+  const std::string a = final_checkpoint(reference), b = final_checkpoint(other);
+  REQUIRE(!a.empty());
+  CHECK(a.size() == b.size());
+  CHECK(a == b);
+  CHECK(same_dumps(reference, other));
+}
+
+// Starts (or resumes) and stops it with `signal` after `delay`; returns the exit status.
+int interrupt(const std::vector<std::string>& args, const fs::path& log, std::chrono::milliseconds delay, int signal) {
+  const pid_t pid = spawn_plugflow(args, log.string());
+  std::this_thread::sleep_for(delay);
+  kill(pid, signal);
+  return wait_plugflow(pid);
+}
+
+// Resumes until the run has finished (at most `attempts` times).
+void resume_to_end(const fs::path& dir, const std::string& threads, int attempts = 3) {
+  for (int k = 0; k < attempts && read_file((dir / "run_state").string()) != "finished\n"; ++k)
+    CHECK(run_plugflow("resume " + dir.string() + " --threads " + threads).status == 0);
+}
+
+// The straight run of a scene, computed once per scene.
+const fs::path& reference_run(const std::string& name) {
+  static std::map<std::string, std::unique_ptr<ScratchDir>> runs;
+  auto& slot = runs[name];
+  if (!slot) {
+    slot = std::make_unique<ScratchDir>();
+    REQUIRE(run_plugflow("run " + scene(name) + " -o " + (slot->path / "run").string() + " --threads 2").status == 0);
+  }
+  return runs[name]->path;
+}
+
+}  // namespace
+
+TEST_CASE("restart: SIGTERM, then resume with 1 or 2 threads, ends bitwise like the straight run") {
+  const fs::path reference = reference_run("dense_pile.toml") / "run";
+  ScratchDir dir;
+  // The straight run with one thread is the same run too.
+  REQUIRE(run_plugflow("run " + scene("dense_pile.toml") + " -o " + (dir.path / "one").string() + " --threads 1").status == 0);
+  check_same_run(reference, dir.path / "one");
+  for (const std::string threads : {"1", "2"}) {
+    const fs::path run = dir.path / ("term" + threads);
+    const int status = interrupt({"run", scene("dense_pile.toml"), "-o", run.string(), "--threads", "2"},
+                                 dir.path / "log.txt", std::chrono::milliseconds(900), SIGTERM);
+    CHECK(status == 0);
+    const std::string state = read_file((run / "run_state").string());
+    CHECK((state == "interrupted\n" || state == "finished\n"));
+    resume_to_end(run, threads);
+    check_same_run(reference, run);
+  }
+  CHECK(read_file((dir.path / "log.txt").string()).find("plugflow resume") != std::string::npos);
+}
+
+TEST_CASE("restart: SIGKILL at random moments, resumed each time, ends bitwise like the straight run") {
+  const fs::path reference = reference_run("dense_pile.toml") / "run";
+  ScratchDir dir;
+  const fs::path run = dir.path / "killed";
+  std::mt19937 rng(std::random_device{}());
+  std::uniform_int_distribution<int> delay_ms(150, 1200);
+  int kills = 0;
+  for (int attempt = 0; attempt < 12 && kills < 4; ++attempt) {
+    const bool started = !list_checkpoints(run.string()).empty();
+    std::vector<std::string> args = started ? std::vector<std::string>{"resume", run.string()}
+                                            : std::vector<std::string>{"run", scene("dense_pile.toml"), "-o", run.string(), "--overwrite"};
+    args.push_back("--threads");
+    args.push_back(attempt % 2 ? "1" : "2");
+    const int status = interrupt(args, dir.path / "log.txt", std::chrono::milliseconds(delay_ms(rng)), SIGKILL);
+    if (status == -SIGKILL) ++kills;
+    if (read_file((run / "run_state").string()) == "finished\n") break;
+  }
+  MESSAGE("killed " << kills << " times");
+  CHECK(kills >= 1);
+  resume_to_end(run, "2", 4);
+  check_same_run(reference, run);
+}
+
+TEST_CASE("restart: a chute interrupted while settling and while flowing resumes bitwise") {
+  const fs::path reference = reference_run("mini_chute.toml") / "run";
+  ScratchDir dir;
+  const fs::path run = dir.path / "chute";
+  REQUIRE(run_plugflow("run " + scene("mini_chute.toml") + " -o " + run.string() + " --threads 1").status == 0);
+  // Cut the finished run back to a checkpoint taken while the pile settled
+  // (before the tilt) and to one taken while it flowed: resume each.
+  const auto checkpoints = list_checkpoints(run.string());
+  REQUIRE(checkpoints.size() >= 2);
+  for (const std::string& keep : {checkpoints.back(), checkpoints[1]}) {
+    const CheckpointState state = read_checkpoint(keep);
+    for (const auto& c : list_checkpoints(run.string()))
+      if (c != keep && read_checkpoint(c).step > state.step) fs::remove(c);
+    CHECK(run_plugflow("resume " + run.string() + " --threads 2").status == 0);
+    check_same_run(reference, run);
+  }
+}
+
+TEST_CASE("restart: a damaged newest checkpoint is skipped with a warning") {
+  const fs::path reference = reference_run("dense_pile.toml") / "run";
+  ScratchDir dir;
+  const fs::path run = dir.path / "damaged";
+  fs::copy(reference, run, fs::copy_options::recursive);
+  // Drop the final checkpoint and flip a byte in the middle of the next one:
+  // the resume must skip it and redo the run from the oldest.
+  auto all = list_checkpoints(run.string());
+  REQUIRE(all.size() == 3);
+  fs::remove(all[0]);  // the final one: the run has to be redone from an earlier one
+  {
+    std::string bytes = read_file(all[1]);
+    bytes[bytes.size() / 2] ^= 0x5a;
+    std::ofstream(all[1], std::ios::binary) << bytes;
+  }
+  std::ofstream((run / "run_state").string()) << "interrupted\n";
+  const CommandResult r = run_plugflow("resume " + run.string());
+  CHECK(r.status == 0);
+  CHECK(r.output.find("warning: skipping") != std::string::npos);
+  CHECK(r.output.find("checksum") != std::string::npos);
+  check_same_run(reference, run);
+
+  // Truncated too: the same fallback, named as truncation.
+  all = list_checkpoints(run.string());
+  fs::remove(all[0]);
+  fs::resize_file(all[1], fs::file_size(all[1]) / 3);
+  const CommandResult t = run_plugflow("resume " + run.string());
+  CHECK(t.status == 0);
+  CHECK(t.output.find("truncated") != std::string::npos);
+  check_same_run(reference, run);
+}
+
+TEST_CASE("restart: foreign, mismatched and missing checkpoints are clear errors") {
+  const fs::path reference = reference_run("dense_pile.toml") / "run";
+  ScratchDir dir;
+  const fs::path run = dir.path / "foreign";
+  fs::copy(reference, run, fs::copy_options::recursive);
+  const std::string newest = list_checkpoints(run.string()).front();
+  std::string bytes = read_file(newest);
+  bytes[16] = static_cast<char>(99);  // format version field follows the 16-byte magic
+  std::ofstream(newest, std::ios::binary) << bytes;
+  CommandResult r = run_plugflow("resume " + run.string());
+  CHECK(r.status == 2);
+  CHECK(r.output.find("format version 99") != std::string::npos);
+
+  const fs::path other = dir.path / "other";
+  fs::copy(reference, other, fs::copy_options::recursive);
+  std::string toml = read_file((other / "scene.toml").string());
+  toml.replace(toml.find("mu = 0.5"), 8, "mu = 0.4");
+  std::ofstream((other / "scene.toml").string()) << toml;
+  r = run_plugflow("resume " + other.string());
+  CHECK(r.status == 2);
+  CHECK(r.output.find("another scene") != std::string::npos);
+
+  const fs::path none = dir.path / "none";
+  fs::copy(reference, none, fs::copy_options::recursive);
+  fs::remove_all(none / "checkpoints");
+  r = run_plugflow("resume " + none.string());
+  CHECK(r.status == 2);
+  CHECK(r.output.find("no checkpoint") != std::string::npos);
+}
+
+TEST_CASE("restart: a disk that fills while checkpointing stops the run; the previous checkpoint is intact") {
+  const fs::path reference = reference_run("dense_pile.toml") / "run";
+  ScratchDir dir;
+  const fs::path run = dir.path / "full";
+  setenv("PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC", "2", 1);  // the second checkpoint runs out of space
+  const CommandResult r = run_plugflow("run " + scene("dense_pile.toml") + " -o " + run.string());
+  unsetenv("PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC");
+  CHECK(r.status == 1);
+  CHECK(r.output.find("No space left on device") != std::string::npos);
+  CHECK(r.output.find("is intact") != std::string::npos);
+  CHECK(read_file((run / "run_state").string()) == "failed\n");
+  const auto left = list_checkpoints(run.string());
+  REQUIRE(left.size() == 1);
+  CHECK(read_checkpoint(left.front()).step == 1000);
+  for (const auto& entry : fs::directory_iterator(run / "checkpoints"))
+    CHECK(entry.path().filename().string().find(".tmp") == std::string::npos);  // no debris
+  // Once there is space again, the run resumes from it and ends as the straight run.
+  CHECK(run_plugflow("resume " + run.string()).status == 0);
+  check_same_run(reference, run);
+}
+
+TEST_CASE("restart: SIGUSR1 checkpoints and the run carries on") {
+  ScratchDir dir;
+  const fs::path run = dir.path / "usr1";
+  const pid_t pid = spawn_plugflow({"run", scene("dense_pile.toml"), "-o", run.string()}, (dir.path / "log").string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(700));
+  kill(pid, SIGUSR1);
+  CHECK(wait_plugflow(pid) == 0);
+  CHECK(read_file((run / "run_state").string()) == "finished\n");
+  CHECK(read_file((run / "log.txt").string()).find("SIGUSR1") != std::string::npos);
+  check_same_run(reference_run("dense_pile.toml") / "run", run);
+}
