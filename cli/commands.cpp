@@ -11,6 +11,7 @@
 
 #include "cli/run_loop.hpp"
 #include "cli/scene_checks.hpp"
+#include "cli/signals.hpp"
 #include "engine/scene_setup.hpp"
 #include "io/build_info.hpp"
 #include "io/checkpoint.hpp"
@@ -133,6 +134,10 @@ int run_command(const RunOptions& o) {
     const SceneEstimates e = estimate(scene, static_cast<std::int64_t>(imported.grains.size()), threads);
     if (dt_above_limit(scene, e, std::cerr) && !o.force) return 2;
     prepare_output_dir(o.out_dir, o.overwrite);
+    // From here on a stop signal is honoured at the first step (with a
+    // checkpoint), even if it arrives while the base is being built.
+    signals::install();
+    write_run_state(o.out_dir, "running");
     const std::string scene_toml = scene_to_toml(scene);
     std::ofstream(o.out_dir + "/scene.toml") << scene_toml;
     log.open(o.out_dir + "/log.txt");
@@ -182,6 +187,7 @@ int resume_command(const std::string& dir, int threads_option) {
     if (state->scene_toml != scene_toml)
       throw InputError(used + ": the checkpoint was written for another scene than " + scene_path +
                        " (the scene file was changed or the checkpoint comes from another run)");
+    signals::install();
     log.open(dir + "/log.txt", std::ios::app);
     log << build_stamp() << "\nresume from " << used << " at step " << state->step << " on " << threads
         << " thread(s)\n" << std::flush;

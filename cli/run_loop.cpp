@@ -112,7 +112,7 @@ void RunLoop::progress(bool final) {
 }
 
 RunOutcome RunLoop::run() {
-  signals::install();
+  signals::install();  // idempotent; the commands install the handlers earlier
   write_run_state(out_dir_, "running");
   wall_start_ = wall_last_progress_ = wall_last_checkpoint_ = wall_seconds();
   step_start_ = sim_.step;
