@@ -146,6 +146,12 @@ int run_command(const RunOptions& o) {
     print_estimates(log, scene, e);
     log << std::flush;
     std::cerr << "plugflow: " << o.scene_path << " -> " << o.out_dir << " on " << threads << " thread(s)\n";
+    // Keys of the contract whose machinery comes with the analysis work.
+    for (const auto& [on, key] : {std::pair{scene.until_steady, "run.until_steady"}, std::pair{scene.contacts_log, "contacts.log"}})
+      if (on) {
+        std::cerr << "plugflow: warning: " << key << " is not implemented in this version and is ignored\n";
+        log << "warning: " << key << " is not implemented in this version and is ignored\n";
+      }
     auto progress = [&](const std::string& line) {
       std::cerr << line << "\n";
       log << line << "\n" << std::flush;
