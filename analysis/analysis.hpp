@@ -1,3 +1,3 @@
 #pragma once
-// plugflow analysis library: profiles, steady state, plug width, rheology,
-// contact lifetimes and phase diagrams from the files a run writes (issue 4).
+// plugflow analysis library: reads what runs wrote (dump.h5, contacts.h5,
+// scene.toml), never engine internals; one file per measurement (SPEC 4).

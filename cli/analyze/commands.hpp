@@ -1,0 +1,32 @@
+#pragma once
+// plugflow-analyze subcommands (SPEC 5). Each is one file in cli/analyze/
+// and one line in the table of analyze_main.cpp. Each returns the exit
+// status: 0 success, 2 bad input (missing or unreadable file, a dump without
+// the needed fields, a window with no frames, no steady state when needed).
+#include <CLI/CLI.hpp>
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace plugflow::analyze {
+
+// Options every subcommand has.
+struct CommonOptions {
+  std::vector<std::string> dirs;  // run directories
+  bool json = false;              // one JSON object on stdout
+};
+
+// A subcommand adds its own options to `cmd` and returns the function to run.
+using Command = std::function<int(const CommonOptions&)>;
+Command add_profiles(CLI::App& cmd);
+Command add_steady(CLI::App& cmd);
+Command add_plug(CLI::App& cmd);
+Command add_rheology(CLI::App& cmd);
+Command add_contacts(CLI::App& cmd);
+Command add_phase(CLI::App& cmd);
+
+// Shared helper: a command not built yet says so (exit 2).
+int not_implemented(const char* name);
+
+}  // namespace plugflow::analyze
