@@ -6,8 +6,9 @@ target_link_libraries(plugflow_tests PRIVATE plugflow_io plugflow_analysis docte
 target_compile_definitions(plugflow_tests PRIVATE
   PLUGFLOW_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
   PLUGFLOW_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
-  PLUGFLOW_BINARY="$<TARGET_FILE:plugflow>")
-add_dependencies(plugflow_tests plugflow)
+  PLUGFLOW_BINARY="$<TARGET_FILE:plugflow>"
+  PLUGFLOW_ANALYZE_BINARY="$<TARGET_FILE:plugflow-analyze>")
+add_dependencies(plugflow_tests plugflow plugflow-analyze)
 # Passive waiting: ctest runs tests side by side, and spinning OpenMP
 # threads of one would starve the other.
 doctest_discover_tests(plugflow_tests PROPERTIES ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE")
