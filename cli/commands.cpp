@@ -15,6 +15,7 @@
 #include "engine/scene_setup.hpp"
 #include "io/build_info.hpp"
 #include "io/checkpoint.hpp"
+#include "io/contact_log_writer.hpp"
 #include "io/h5md_writer.hpp"
 #include "io/xdmf_writer.hpp"
 #include "io/input_error.hpp"
@@ -80,10 +81,10 @@ std::string read_text(const std::string& path) {
 
 // Runs the loop to its end and reports; shared by run and resume.
 int drive(Simulation& sim, const Scene& scene, const std::string& scene_toml, const std::string& dir,
-          std::ofstream& log, std::unique_ptr<H5mdWriter> dump) {
+          std::ofstream& log, std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts) {
   const double start = wall_seconds();
   const std::int64_t first_step = sim.step;
-  RunLoop loop(sim, scene, scene_toml, dir, log, std::move(dump));
+  RunLoop loop(sim, scene, scene_toml, dir, log, std::move(dump), std::move(contacts));
   if (loop.run() == RunOutcome::interrupted) return 0;
   const double seconds = wall_seconds() - start;
   const Observables obs = sim.observe();
@@ -147,7 +148,10 @@ int run_command(const RunOptions& o) {
     log << std::flush;
     std::cerr << "plugflow: " << o.scene_path << " -> " << o.out_dir << " on " << threads << " thread(s)\n";
     // Keys of the contract whose machinery comes with the analysis work.
-    for (const auto& [on, key] : {std::pair{scene.until_steady, "run.until_steady"}, std::pair{scene.contacts_log, "contacts.log"}})
+    if (scene.contacts_log && scene.contacts_definition != "overlap")
+      throw InputError(o.scene_path + ": contacts.definition = \"" + scene.contacts_definition +
+                       "\" is not implemented in this version; use \"overlap\"");
+    for (const auto& [on, key] : {std::pair{scene.until_steady, "run.until_steady"}})
       if (on) {
         std::cerr << "plugflow: warning: " << key << " is not implemented in this version and is ignored\n";
         log << "warning: " << key << " is not implemented in this version and is ignored\n";
@@ -162,7 +166,11 @@ int run_command(const RunOptions& o) {
              " mobile)");
     sim.setup();
     auto dump = std::make_unique<H5mdWriter>(o.out_dir + "/dump.h5", sim.box, sim.grains.size());
-    return drive(sim, scene, scene_toml, o.out_dir, log, std::move(dump));
+    std::unique_ptr<ContactLogWriter> contacts;
+    if (scene.contacts_log)
+      contacts = std::make_unique<ContactLogWriter>(o.out_dir + "/contacts.h5", scene.dt, scene.contacts_definition,
+                                                    scene.contacts_zmin, scene.contacts_zmax);
+    return drive(sim, scene, scene_toml, o.out_dir, log, std::move(dump), std::move(contacts));
   });
 }
 
@@ -199,11 +207,14 @@ int resume_command(const std::string& dir, int threads_option) {
         << " thread(s)\n" << std::flush;
     std::cerr << "plugflow: resuming " << dir << " from step " << state->step << " (" << used << ") on " << threads
               << " thread(s)\n";
-    const std::int64_t step = state->step;
+    const std::int64_t step = state->step, contact_rows = state->contact_log_rows;
     Simulation sim = restore_checkpoint(std::move(*state), scene.contact);
     auto dump = std::make_unique<H5mdWriter>(H5mdWriter::reopen(dir + "/dump.h5", step));
     write_xdmf(dir + "/dump.xmf", "dump.h5", sim.grains.size(), dump->frame_times());
-    return drive(sim, scene, scene_toml, dir, log, std::move(dump));
+    std::unique_ptr<ContactLogWriter> contacts;
+    if (scene.contacts_log)
+      contacts = std::make_unique<ContactLogWriter>(ContactLogWriter::reopen(dir + "/contacts.h5", contact_rows));
+    return drive(sim, scene, scene_toml, dir, log, std::move(dump), std::move(contacts));
   });
 }
 

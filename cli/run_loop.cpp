@@ -16,6 +16,7 @@
 #include "engine/integrator.hpp"
 #include "engine/scene_setup.hpp"
 #include "io/checkpoint.hpp"
+#include "io/contact_log_writer.hpp"
 #include "io/h5md_writer.hpp"
 #include "io/xdmf_writer.hpp"
 
@@ -43,9 +44,28 @@ void write_run_state(const std::string& out_dir, const std::string& state) {
 }
 
 RunLoop::RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, std::string out_dir, std::ostream& log,
-                 std::unique_ptr<H5mdWriter> dump)
+                 std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts)
     : sim_(sim), scene_(scene), scene_toml_(std::move(scene_toml)), out_dir_(std::move(out_dir)), log_(log),
-      dump_(std::move(dump)) {}
+      dump_(std::move(dump)), contacts_(std::move(contacts)) {}
+
+// Ended contacts go to the log when either end lies in the scene's band.
+void RunLoop::drain_contacts() {
+  if (!contacts_ || sim_.ended_contacts.empty()) return;
+  std::vector<ContactEnd> in_band;
+  for (const ContactEnd& c : sim_.ended_contacts) {
+    const bool begin_in = c.begin_height >= scene_.contacts_zmin && c.begin_height <= scene_.contacts_zmax;
+    const bool end_in = c.end_height >= scene_.contacts_zmin && c.end_height <= scene_.contacts_zmax;
+    if (begin_in || end_in) in_band.push_back(c);
+  }
+  contacts_->append(in_band);
+  sim_.ended_contacts.clear();
+}
+
+void RunLoop::flush_outputs() {
+  drain_contacts();
+  dump_->flush();
+  if (contacts_) contacts_->flush();
+}
 
 RunLoop::~RunLoop() = default;
 
@@ -57,6 +77,8 @@ std::int64_t RunLoop::end_step() const {
 
 void RunLoop::write_frame(const std::vector<double>& virial) {
   dump_->write_frame(sim_.step, sim_.time(), sim_.grains, virial);
+  drain_contacts();
+  if (contacts_) contacts_->flush();  // the contact log is flushed with the dump
   write_xdmf(out_dir_ + "/dump.xmf", "dump.h5", sim_.grains.size(), dump_->frame_times());
 }
 
@@ -67,12 +89,12 @@ void RunLoop::say(const std::string& line) {
 
 void RunLoop::checkpoint(const std::string& why) {
   if (sim_.step == last_checkpoint_step_) return;
-  // Everything up to this step reaches the dump before the checkpoint names it.
-  dump_->flush();
+  // Everything up to this step reaches the files before the checkpoint names it.
+  flush_outputs();
   const double start = wall_seconds();
   const std::string path = checkpoint_path(out_dir_, sim_.step);
   try {
-    write_checkpoint(path, capture_checkpoint(sim_, scene_toml_));
+    write_checkpoint(path, capture_checkpoint(sim_, scene_toml_, contacts_ ? contacts_->rows() : 0));
   } catch (const CheckpointWriteError& e) {
     const std::vector<std::string> previous = list_checkpoints(out_dir_);
     throw CheckpointWriteError(std::string(e.what()) + "; " +
@@ -138,6 +160,7 @@ RunOutcome RunLoop::run() {
     const bool dump = scene_.dump_every > 0 && next % scene_.dump_every == 0;
     const bool thermo = next % scene_.thermo_every == 0 || last;
     sim_.advance(thermo || dump, dump ? &virial : nullptr);
+    if (thermo) drain_contacts();
     if (thermo) dump_->write_observables(sim_.observe());
     if (dump) write_frame(virial);
     if (end_step() < 0 && thermo && settle_finished(sim_, scene_, kinetic_energy(sim_.grains).total())) {
@@ -156,7 +179,7 @@ RunOutcome RunLoop::run() {
     progress(false);
   }
   checkpoint("end of run");
-  dump_->flush();
+  flush_outputs();
   progress(true);
   write_run_state(out_dir_, "finished");
   return RunOutcome::finished;

@@ -13,6 +13,7 @@
 namespace plugflow {
 
 class H5mdWriter;
+class ContactLogWriter;
 
 enum class RunOutcome { finished, interrupted };
 
@@ -20,8 +21,9 @@ class RunLoop {
  public:
   // scene_toml: the resolved scene as written to DIR/scene.toml (it goes
   // into every checkpoint, so a resume can tell it is the same scene).
+  // contacts: the contact log, or null when the scene does not log contacts.
   RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, std::string out_dir, std::ostream& log,
-          std::unique_ptr<H5mdWriter> dump);
+          std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts);
   ~RunLoop();
   // Runs until the scene's end or a stop signal; throws NumericalFailure,
   // and CheckpointWriteError when a checkpoint cannot be written.
@@ -29,6 +31,8 @@ class RunLoop {
 
  private:
   void write_frame(const std::vector<double>& virial);
+  void drain_contacts();
+  void flush_outputs();
   void checkpoint(const std::string& why);
   void progress(bool final);
   void say(const std::string& line);
@@ -39,6 +43,7 @@ class RunLoop {
   std::string scene_toml_, out_dir_;
   std::ostream& log_;
   std::unique_ptr<H5mdWriter> dump_;
+  std::unique_ptr<ContactLogWriter> contacts_;
   double wall_start_ = 0, wall_last_progress_ = 0, wall_last_checkpoint_ = 0;
   std::int64_t step_start_ = 0, last_checkpoint_step_ = -1;
 };

@@ -14,6 +14,7 @@
 
 #include "cli_runner.hpp"
 #include "io/checkpoint.hpp"
+#include "io/contact_log_writer.hpp"
 
 using namespace plugflow;
 using namespace plugflow::testing;
@@ -28,21 +29,24 @@ std::string final_checkpoint(const fs::path& dir) {
   return all.empty() ? std::string() : read_file(all.front());
 }
 
-bool same_dumps(const fs::path& a, const fs::path& b) {
+bool same_hdf5(const fs::path& a, const fs::path& b) {
   const std::string command = "/usr/bin/python3 " + std::string(PLUGFLOW_SOURCE_DIR) + "/tests/tools/compare_dumps.py " +
-                              (a / "dump.h5").string() + " " + (b / "dump.h5").string() + " > /dev/null";
+                              a.string() + " " + b.string() + " > /dev/null";
   return std::system(command.c_str()) == 0;
 }
 
 // Bitwise the same end state (final checkpoint: grains, forces, history,
-// budget) and the same dump (every frame and observables row).
+// budget), the same dump (every frame and observables row) and the same
+// contact log (every ended contact, none lost or written twice).
 void check_same_run(const fs::path& reference, const fs::path& other) {
   CHECK(read_file((other / "run_state").string()) == "finished\n");
   const std::string a = final_checkpoint(reference), b = final_checkpoint(other);
   REQUIRE(!a.empty());
   CHECK(a.size() == b.size());
   CHECK(a == b);
-  CHECK(same_dumps(reference, other));
+  CHECK(same_hdf5(reference / "dump.h5", other / "dump.h5"));
+  REQUIRE(fs::exists(reference / "contacts.h5"));
+  CHECK(same_hdf5(reference / "contacts.h5", other / "contacts.h5"));
 }
 
 // Starts (or resumes) and stops it with `signal` after `delay`; returns the exit status.
@@ -103,19 +107,27 @@ TEST_CASE("restart: SIGKILL at random moments, resumed each time, ends bitwise l
   ScratchDir dir;
   const fs::path run = dir.path / "killed";
   std::mt19937 rng(std::random_device{}());
-  // Kill moments spread over the run (process start and setup included).
+  // Kill moments spread over the first half of a run (process start and
+  // setup included); if the machine is faster than when the reference was
+  // timed and a run finishes unkilled, start over with shorter delays.
   const int run_ms = static_cast<int>(1000.0 * g_reference_seconds);
-  std::uniform_int_distribution<int> delay_ms(run_ms / 10, run_ms);
+  double scale = 1.0;
   int kills = 0;
-  for (int attempt = 0; attempt < 12 && kills < 4; ++attempt) {
+  for (int attempt = 0; attempt < 16 && kills < 3; ++attempt) {
+    if (read_file((run / "run_state").string()) == "finished\n") {
+      if (kills > 0) break;
+      scale /= 2;
+      fs::remove_all(run);
+    }
     const bool started = !list_checkpoints(run.string()).empty();
     std::vector<std::string> args = started ? std::vector<std::string>{"resume", run.string()}
                                             : std::vector<std::string>{"run", scene("dense_pile.toml"), "-o", run.string(), "--overwrite"};
     args.push_back("--threads");
     args.push_back(attempt % 2 ? "1" : "2");
+    std::uniform_int_distribution<int> delay_ms(std::max(20, static_cast<int>(scale * run_ms / 20)),
+                                                std::max(40, static_cast<int>(scale * run_ms / 2)));
     const int status = interrupt(args, dir.path / "log.txt", std::chrono::milliseconds(delay_ms(rng)), SIGKILL);
     if (status == -SIGKILL) ++kills;
-    if (read_file((run / "run_state").string()) == "finished\n") break;
   }
   MESSAGE("killed " << kills << " times over a run of " << run_ms << " ms");
   CHECK(kills >= 1);
@@ -236,4 +248,21 @@ TEST_CASE("restart: SIGUSR1 checkpoints and the run carries on") {
   CHECK(read_file((run / "run_state").string()) == "finished\n");
   CHECK(read_file((run / "log.txt").string()).find("SIGUSR1") != std::string::npos);
   check_same_run(reference_run("dense_pile.toml") / "run", run);
+}
+
+TEST_CASE("restart: the contact log holds every ended contact once, with physical lifetimes") {
+  const fs::path reference = reference_run("dense_pile.toml") / "run";
+  const ContactLogRows log = read_contact_log((reference / "contacts.h5").string());
+  REQUIRE(log.id_a.size() > 100);
+  std::size_t bouncing = 0;
+  for (std::size_t k = 0; k < log.id_a.size(); ++k) {
+    CHECK(log.id_a[k] < log.id_b[k]);
+    CHECK(log.end_step[k] > log.begin_step[k]);
+    CHECK(log.end_time[k] == doctest::Approx(log.end_step[k] * 1e-4));
+    // A binary collision lasts t_c = 5e-3 tau (50 steps); none can be shorter than a step.
+    if (log.end_step[k] - log.begin_step[k] < 80) ++bouncing;
+  }
+  CHECK(bouncing > 0);
+  // Rows come in the order the contacts ended.
+  for (std::size_t k = 1; k < log.end_step.size(); ++k) CHECK(log.end_step[k] >= log.end_step[k - 1]);
 }

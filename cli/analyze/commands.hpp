@@ -30,3 +30,14 @@ Command add_phase(CLI::App& cmd);
 int not_implemented(const char* name);
 
 }  // namespace plugflow::analyze
+
+namespace plugflow::analysis {
+struct SteadyTest;
+}
+
+namespace plugflow::analyze {
+// The steady-state test's options (steady_command.cpp), for every command
+// that classifies runs.
+void add_steady_test_options(CLI::App& cmd, analysis::SteadyTest& test);
+
+}  // namespace plugflow::analyze

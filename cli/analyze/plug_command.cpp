@@ -1,8 +1,104 @@
-// plugflow-analyze plug (placeholder until its issue-4 step lands).
+// plugflow-analyze plug DIR... [--shear-fraction F] [--json] (SPEC 4, 5):
+// plug width from the volume-fraction step and from the shear rate, against
+// the prediction of paper eq. 10. Reads DIR/analysis/profiles.csv and
+// DIR/scene.toml, writes DIR/analysis/plug.csv (one header row, one row).
+// Prints one row per run; --json prints one object: the keys below for one
+// DIR, {"runs": [ {...}, ... ]} for several. Unmeasurable values are null.
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include "analysis/plug_width.hpp"
 #include "cli/analyze/commands.hpp"
+#include "io/input_error.hpp"
 
 namespace plugflow::analyze {
-Command add_plug(CLI::App&) {
-  return [](const CommonOptions&) { return not_implemented("plug"); };
+
+namespace {
+
+std::string num(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.10g", v);
+  return buf;
 }
+
+nlohmann::json to_json(const std::string& dir, const analysis::PlugWidth& p) {
+  return {{"dir", dir},
+          {"w_phi", p.w_phi},
+          {"w_phi_err", p.w_phi_err},
+          {"w_shear", p.w_shear},
+          {"w_predicted", p.w_predicted},
+          {"surface", p.surface},
+          {"h", p.h},
+          {"step_found", p.step_found},
+          {"z0", p.z0},
+          {"z0_err", p.z0_err},
+          {"step_width", p.step_width},
+          {"phi_below", p.step_low},
+          {"phi_above", p.step_high},
+          {"phi_bulk", p.phi_bulk},
+          {"z_shear", p.z_shear},
+          {"gdot_max", p.gdot_max},
+          {"shear_fraction", p.shear_fraction}};
+}
+
+void write_csv(const std::string& dir, const analysis::PlugWidth& p) {
+  const auto path = std::filesystem::path(dir) / "analysis" / "plug.csv";
+  std::error_code ec;
+  std::filesystem::create_directories(path.parent_path(), ec);
+  std::ofstream out(path);
+  if (!out) throw InputError(path.string() + ": cannot write the file");
+  out << "w_phi,w_phi_err,w_shear,w_predicted,surface,h,step_found,z0,z0_err,step_width,phi_below,phi_above,phi_bulk,"
+         "z_shear,gdot_max,shear_fraction\n";
+  out << num(p.w_phi) << ',' << num(p.w_phi_err) << ',' << num(p.w_shear) << ',' << num(p.w_predicted) << ','
+      << num(p.surface) << ',' << num(p.h) << ',' << (p.step_found ? 1 : 0) << ',' << num(p.z0) << ','
+      << num(p.z0_err) << ',' << num(p.step_width) << ',' << num(p.step_low) << ',' << num(p.step_high) << ','
+      << num(p.phi_bulk) << ',' << num(p.z_shear) << ',' << num(p.gdot_max) << ',' << num(p.shear_fraction) << '\n';
+  if (!out) throw InputError(path.string() + ": write failed");
+}
+
+}  // namespace
+
+Command add_plug(CLI::App& cmd) {
+  auto options = std::make_shared<analysis::PlugOptions>();
+  cmd.add_option("--shear-fraction", options->shear_fraction,
+                 "w_shear: height above which gdot stays below this fraction of its maximum")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1.0));
+  cmd.add_option("--surface-margin", options->surface_margin, "d below the free surface left out of the step fit")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  cmd.add_option("--base-margin", options->base_margin, "d above the base left out of the step fit")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  return [options](const CommonOptions& common) {
+    nlohmann::json runs = nlohmann::json::array();
+    try {
+      if (!common.json)
+        std::printf("%-30s %10s %10s %10s %12s %10s %10s\n", "dir", "w_phi", "w_phi_err", "w_shear", "w_predicted",
+                    "surface", "h");
+      for (const auto& dir : common.dirs) {
+        const analysis::PlugWidth p = analysis::measure_plug(dir, *options);
+        write_csv(dir, p);
+        if (common.json)
+          runs.push_back(to_json(dir, p));
+        else
+          std::printf("%-30s %10.3f %10.3f %10.3f %12.3f %10.3f %10.3f%s\n", dir.c_str(), p.w_phi, p.w_phi_err,
+                      p.w_shear, p.w_predicted, p.surface, p.h, p.step_found ? "" : "  (no volume-fraction step)");
+      }
+    } catch (const InputError& e) {
+      std::cout.flush();
+      std::cerr << "plugflow-analyze plug: " << e.what() << "\n";
+      return 2;
+    }
+    if (common.json) std::cout << (runs.size() == 1 ? runs[0] : nlohmann::json{{"runs", runs}}).dump(2) << "\n";
+    return 0;
+  };
+}
+
 }  // namespace plugflow::analyze
