@@ -8,6 +8,7 @@
 #include <limits>
 #include <utility>
 
+#include "io/hdf5_support.hpp"
 #include "io/input_error.hpp"
 
 namespace plugflow::analysis {
@@ -16,21 +17,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Silences HDF5's own error printing for the lifetime of the object.
-class QuietErrors {
- public:
-  QuietErrors() {
-    H5Eget_auto2(H5E_DEFAULT, &func_, &data_);
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  }
-  ~QuietErrors() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
-  QuietErrors(const QuietErrors&) = delete;
-  QuietErrors& operator=(const QuietErrors&) = delete;
-
- private:
-  H5E_auto2_t func_ = nullptr;
-  void* data_ = nullptr;
-};
+// HDF5's own error printing stays off while one is alive (we report our own).
+using hdf5::QuietErrors;
 
 herr_t keep_innermost(unsigned, const H5E_error2_t* err, void* out) {
   if (err->desc != nullptr && err->desc[0] != '\0') *static_cast<std::string*>(out) = err->desc;

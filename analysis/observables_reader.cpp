@@ -6,26 +6,14 @@
 #include <filesystem>
 
 #include "io/h5md_writer.hpp"
+#include "io/hdf5_support.hpp"
 #include "io/input_error.hpp"
 
 namespace plugflow::analysis {
 namespace {
 
-// Silences HDF5's own error printing while alive (we report our own).
-class QuietHdf5 {
- public:
-  QuietHdf5() {
-    H5Eget_auto2(H5E_DEFAULT, &func_, &data_);
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  }
-  ~QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
-  QuietHdf5(const QuietHdf5&) = delete;
-  QuietHdf5& operator=(const QuietHdf5&) = delete;
-
- private:
-  H5E_auto2_t func_ = nullptr;
-  void* data_ = nullptr;
-};
+// HDF5's own error printing stays off while one is alive (we report our own).
+using QuietHdf5 = hdf5::QuietErrors;
 
 class Id {
  public:
