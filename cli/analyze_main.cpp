@@ -11,6 +11,12 @@ int not_implemented(const char* name) {
   std::cerr << "plugflow-analyze " << name << ": not implemented yet\n";
   return 2;
 }
+
+std::string format_number(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.10g", v);
+  return buf;
+}
 }  // namespace plugflow::analyze
 
 int main(int argc, char** argv) {

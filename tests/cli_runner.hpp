@@ -14,23 +14,34 @@ namespace plugflow::testing {
 
 struct CommandResult {
   int status = -1;
-  std::string output;  // stdout and stderr
+  std::string output;             // stdout, then stderr
+  std::string stdout_text, stderr_text;
 };
 
-inline CommandResult run_plugflow(const std::string& args) {
-  const auto out = std::filesystem::temp_directory_path() /
-                   ("plugflow_cli_" + std::to_string(std::random_device{}()) + ".txt");
-  const std::string command = std::string(PLUGFLOW_BINARY) + " " + args + " > " + out.string() + " 2>&1";
-  const int raw = std::system(command.c_str());
-  CommandResult r;
-  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-  std::ifstream in(out);
+inline std::string slurp_file(const std::filesystem::path& path) {
+  std::ifstream in(path);
   std::stringstream ss;
   ss << in.rdbuf();
-  r.output = ss.str();
+  return ss.str();
+}
+
+// Runs `binary args` through the shell and captures its exit status and output.
+inline CommandResult run_binary(const std::string& binary, const std::string& args) {
+  const auto base = std::filesystem::temp_directory_path() / ("plugflow_cli_" + std::to_string(std::random_device{}()));
+  const auto out = base.string() + ".out", err = base.string() + ".err";
+  const int raw = std::system((binary + " " + args + " > " + out + " 2> " + err).c_str());
+  CommandResult r;
+  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
+  r.stdout_text = slurp_file(out);
+  r.stderr_text = slurp_file(err);
+  r.output = r.stdout_text + r.stderr_text;
   std::filesystem::remove(out);
+  std::filesystem::remove(err);
   return r;
 }
+
+inline CommandResult run_plugflow(const std::string& args) { return run_binary(PLUGFLOW_BINARY, args); }
+inline CommandResult run_analyze(const std::string& args) { return run_binary(PLUGFLOW_ANALYZE_BINARY, args); }
 
 // A scratch folder removed when the object goes away.
 struct ScratchDir {

@@ -16,12 +16,14 @@
 #include <vector>
 
 #include "analysis/plug_width.hpp"
+#include "cli_runner.hpp"
 #include "analysis/profile_table.hpp"
 #include "analysis/rheology.hpp"
-#include "cli_runner.hpp"
 #include "io/input_error.hpp"
 
 using namespace plugflow;
+using plugflow::testing::CommandResult;
+using plugflow::testing::run_analyze;
 using namespace plugflow::analysis;
 
 namespace {
@@ -101,23 +103,6 @@ LayerData layer(double h, double kappa, double beta, bool bagnold, double sigma,
 
 ProfileTable table_of(const LayerData& d) { return parse_profile_table(profiles_csv(d.cols, d.rows), "synthetic.csv"); }
 
-struct AnalyzeResult {
-  int status = -1;
-  std::string output;
-};
-AnalyzeResult run_analyze(const std::string& args) {
-  const auto out = std::filesystem::temp_directory_path() /
-                   ("plugflow_analyze_" + std::to_string(std::random_device{}()) + ".txt");
-  const int raw = std::system((std::string(PLUGFLOW_ANALYZE_BINARY) + " " + args + " > " + out.string() + " 2>&1").c_str());
-  AnalyzeResult r;
-  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-  std::ifstream in(out);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  r.output = ss.str();
-  std::filesystem::remove(out);
-  return r;
-}
 
 const char* kScene = "[pile]\ncount = 100\n[gravity]\nangle_deg = 22.0\n[cohesion]\nA = 0.6\nell = 0.01\n";
 
@@ -352,7 +337,7 @@ TEST_CASE("analysis fits: plug and rheology commands write their files") {
   dir.file("scene.toml", kScene);
   const std::string d = dir.path.string();
 
-  const AnalyzeResult p = run_analyze("plug " + d + " --json");
+  const CommandResult p = run_analyze("plug " + d + " --json");
   CHECK(p.status == 0);
   INFO(p.output);
   for (const char* key : {"\"w_phi\"", "\"w_phi_err\"", "\"w_shear\"", "\"w_predicted\"", "\"surface\"", "\"h\""})
@@ -362,7 +347,7 @@ TEST_CASE("analysis fits: plug and rheology commands write their files") {
   CHECK(plug.column("w_phi")[0] == doctest::Approx(surface - z0).epsilon(0.05));
   CHECK(plug.column("w_predicted")[0] == doctest::Approx(predicted_plug_width(0.6, 0.01, 22.0)));
 
-  const AnalyzeResult r = run_analyze("rheology " + d + " --json");
+  const CommandResult r = run_analyze("rheology " + d + " --json");
   CHECK(r.status == 0);
   INFO(r.output);
   for (const char* key : {"\"kappa\"", "\"kappa_err\"", "\"beta\"", "\"beta_err\"", "\"omega\""})
@@ -374,12 +359,12 @@ TEST_CASE("analysis fits: plug and rheology commands write their files") {
   fit.require({"z", "vx", "bagnold", "modified"});
   CHECK(fit.rows() > 10);
 
-  const AnalyzeResult text = run_analyze("plug " + d + " " + d + " --shear-fraction 0.2");
+  const CommandResult text = run_analyze("plug " + d + " " + d + " --shear-fraction 0.2");
   CHECK(text.status == 0);
   CHECK(text.output.find("w_predicted") != std::string::npos);
 
   testing::ScratchDir empty;
-  const AnalyzeResult bad = run_analyze("rheology " + empty.path.string());
+  const CommandResult bad = run_analyze("rheology " + empty.path.string());
   CHECK(bad.status == 2);
   CHECK(bad.output.find("plugflow-analyze profiles") != std::string::npos);
 }

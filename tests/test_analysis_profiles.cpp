@@ -2,6 +2,8 @@
 // profiles (phi, v, gdot, T, coordination, stress, momentum balance, block
 // errors) on synthetic dumps with known answers, and bad input.
 #include <doctest/doctest.h>
+
+#include "cli_runner.hpp"
 #include <hdf5.h>
 
 #include <nlohmann/json.hpp>
@@ -128,23 +130,9 @@ std::string slurp(const fs::path& p) {
   return ss.str();
 }
 
-struct Run {
-  int status = -1;
-  std::string out, err;
-};
-
 #ifdef PLUGFLOW_ANALYZE_BINARY
-Run run_analyze(const std::string& args, const Scratch& s) {
-  const fs::path out = s.path / "stdout.txt", err = s.path / "stderr.txt";
-  const std::string cmd =
-      std::string(PLUGFLOW_ANALYZE_BINARY) + " " + args + " > " + out.string() + " 2> " + err.string();
-  const int raw = std::system(cmd.c_str());
-  Run r;
-  r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-  r.out = slurp(out);
-  r.err = slurp(err);
-  return r;
-}
+using Run = plugflow::testing::CommandResult;
+Run run_analyze(const std::string& args, const Scratch&) { return plugflow::testing::run_analyze(args); }
 #endif
 
 }  // namespace
@@ -359,7 +347,7 @@ TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
           std::string::npos);
     r = run_analyze("profiles " + dir + " --json --bin 2", s);
     CHECK(r.status == 0);
-    const nlohmann::json j = nlohmann::json::parse(r.out);
+    const nlohmann::json j = nlohmann::json::parse(r.stdout_text);
     CHECK(j["frames"] == 7);
     CHECK(j["bin"] == 2.0);
     CHECK(j["columns"]["phi"].size() == 5);
@@ -373,8 +361,8 @@ TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
     }
     r = run_analyze("profiles " + dir + " --from 50", s);
     CHECK(r.status == 2);
-    CHECK(r.err.find("no frames in the window") != std::string::npos);
-    CHECK(r.err.find("dump.h5") != std::string::npos);
+    CHECK(r.stderr_text.find("no frames in the window") != std::string::npos);
+    CHECK(r.stderr_text.find("dump.h5") != std::string::npos);
   }
 #endif
 #ifdef PLUGFLOW_ANALYZE_BINARY
@@ -391,8 +379,8 @@ TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
     w.flush();
     const Run r = run_analyze("profiles " + live.str() + " --json", s);
     CHECK(r.status == 0);
-    CAPTURE(r.err);
-    if (r.status == 0) CHECK(nlohmann::json::parse(r.out)["frames"] == 2);
+    CAPTURE(r.stderr_text);
+    if (r.status == 0) CHECK(nlohmann::json::parse(r.stdout_text)["frames"] == 2);
   }
 #endif
   // a dump without the virial
@@ -409,15 +397,15 @@ TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
   {
     Run r = run_analyze("profiles " + s.str(), s);
     CHECK(r.status == 2);
-    CHECK(r.err.find("/particles/grains/virial") != std::string::npos);
+    CHECK(r.stderr_text.find("/particles/grains/virial") != std::string::npos);
     fs::remove(s.path / "dump.h5");
     r = run_analyze("profiles " + s.str(), s);
     CHECK(r.status == 2);
-    CHECK(r.err.find("dump.h5: no such file") != std::string::npos);
+    CHECK(r.stderr_text.find("dump.h5: no such file") != std::string::npos);
     fs::remove(s.path / "scene.toml");
     r = run_analyze("profiles " + s.str(), s);
     CHECK(r.status == 2);
-    CHECK(r.err.find("scene.toml") != std::string::npos);
+    CHECK(r.stderr_text.find("scene.toml") != std::string::npos);
   }
 #endif
 }

@@ -3,6 +3,8 @@
 // `plugflow-analyze steady` / `phase` commands end to end.
 #include <doctest/doctest.h>
 
+#include "cli_runner.hpp"
+
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -110,15 +112,9 @@ void write_run(const fs::path& dir, const Series& ke_per_grain, double t_tilt, d
 }
 
 int run_analyze(const std::string& args, std::string* output) {
-  const fs::path out = fs::temp_directory_path() / ("plugflow_steady_out_" + std::to_string(std::random_device{}()));
-  const std::string command = std::string(PLUGFLOW_ANALYZE_BINARY) + " " + args + " > " + out.string() + " 2>&1";
-  const int raw = std::system(command.c_str());
-  std::ifstream in(out);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  *output = ss.str();
-  fs::remove(out);
-  return WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
+  const plugflow::testing::CommandResult r = plugflow::testing::run_analyze(args);
+  *output = r.output;
+  return r.status;
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 // the needed fields, a window with no frames, no steady state when needed).
 #include <CLI/CLI.hpp>
 
+#include <cstdio>
 #include <functional>
 #include <string>
 #include <vector>
@@ -28,6 +29,9 @@ Command add_phase(CLI::App& cmd);
 
 // Shared helper: a command not built yet says so (exit 2).
 int not_implemented(const char* name);
+
+// A number as the CSV files write it (%.10g).
+std::string format_number(double v);
 
 }  // namespace plugflow::analyze
 

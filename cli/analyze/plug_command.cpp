@@ -21,12 +21,6 @@ namespace plugflow::analyze {
 
 namespace {
 
-std::string num(double v) {
-  char buf[40];
-  std::snprintf(buf, sizeof buf, "%.10g", v);
-  return buf;
-}
-
 nlohmann::json to_json(const std::string& dir, const analysis::PlugWidth& p) {
   return {{"dir", dir},
           {"w_phi", p.w_phi},
@@ -55,10 +49,10 @@ void write_csv(const std::string& dir, const analysis::PlugWidth& p) {
   if (!out) throw InputError(path.string() + ": cannot write the file");
   out << "w_phi,w_phi_err,w_shear,w_predicted,surface,h,step_found,z0,z0_err,step_width,phi_below,phi_above,phi_bulk,"
          "z_shear,gdot_max,shear_fraction\n";
-  out << num(p.w_phi) << ',' << num(p.w_phi_err) << ',' << num(p.w_shear) << ',' << num(p.w_predicted) << ','
-      << num(p.surface) << ',' << num(p.h) << ',' << (p.step_found ? 1 : 0) << ',' << num(p.z0) << ','
-      << num(p.z0_err) << ',' << num(p.step_width) << ',' << num(p.step_low) << ',' << num(p.step_high) << ','
-      << num(p.phi_bulk) << ',' << num(p.z_shear) << ',' << num(p.gdot_max) << ',' << num(p.shear_fraction) << '\n';
+  out << format_number(p.w_phi) << ',' << format_number(p.w_phi_err) << ',' << format_number(p.w_shear) << ',' << format_number(p.w_predicted) << ','
+      << format_number(p.surface) << ',' << format_number(p.h) << ',' << (p.step_found ? 1 : 0) << ',' << format_number(p.z0) << ','
+      << format_number(p.z0_err) << ',' << format_number(p.step_width) << ',' << format_number(p.step_low) << ',' << format_number(p.step_high) << ','
+      << format_number(p.phi_bulk) << ',' << format_number(p.z_shear) << ',' << format_number(p.gdot_max) << ',' << format_number(p.shear_fraction) << '\n';
   if (!out) throw InputError(path.string() + ": write failed");
 }
 

@@ -26,12 +26,6 @@ namespace plugflow::analyze {
 
 namespace {
 
-std::string num(double v) {
-  char buf[40];
-  std::snprintf(buf, sizeof buf, "%.10g", v);
-  return buf;
-}
-
 nlohmann::json fit_json(const analysis::CurveFit& f) {
   return {{"chi2", f.chi2}, {"dof", f.dof}, {"reduced_chi2", f.reduced_chi2}, {"converged", f.converged},
           {"weighted", f.weighted}};
@@ -116,7 +110,7 @@ void write_files(const std::string& dir, const analysis::RheologyFit& r) {
     const auto s = summary(r);
     for (std::size_t i = 0; i < s.size(); ++i) out << (i ? "," : "") << s[i].first;
     out << '\n';
-    for (std::size_t i = 0; i < s.size(); ++i) out << (i ? "," : "") << num(s[i].second);
+    for (std::size_t i = 0; i < s.size(); ++i) out << (i ? "," : "") << format_number(s[i].second);
     out << '\n';
     if (!out) throw InputError(path.string() + ": write failed");
   }
@@ -126,8 +120,8 @@ void write_files(const std::string& dir, const analysis::RheologyFit& r) {
     if (!out) throw InputError(path.string() + ": cannot write the file");
     out << "z,vx,vx_err,bagnold,modified\n";
     for (std::size_t i = 0; i < r.z.size(); ++i)
-      out << num(r.z[i]) << ',' << num(r.vx[i]) << ',' << num(r.vx_err[i]) << ',' << num(r.bagnold_v[i]) << ','
-          << num(r.modified_v[i]) << '\n';
+      out << format_number(r.z[i]) << ',' << format_number(r.vx[i]) << ',' << format_number(r.vx_err[i]) << ',' << format_number(r.bagnold_v[i]) << ','
+          << format_number(r.modified_v[i]) << '\n';
     if (!out) throw InputError(path.string() + ": write failed");
   }
 }
