@@ -104,8 +104,8 @@ std::size_t GrainFrame::mobile() const {
 
 ObservableTable read_observables(const std::string& dump_path, const std::vector<std::string>& names) {
   QuietHdf5 quiet;
+  Id file = open_dump(dump_path);  // first: its message says what was expected
   const std::size_t rows = H5mdWriter::complete_entries(dump_path).observable_rows;
-  Id file = open_dump(dump_path);
   ObservableTable out;
   out.path = dump_path;
   out.step.resize(rows);
@@ -140,8 +140,8 @@ ObservableTable read_observables(const std::string& dump_path, const std::vector
 
 FrameIndex read_frame_index(const std::string& dump_path) {
   QuietHdf5 quiet;
+  Id file = open_dump(dump_path);  // first: its message says what was expected
   const std::size_t frames = H5mdWriter::complete_entries(dump_path).frames;
-  Id file = open_dump(dump_path);
   FrameIndex out;
   out.step.resize(frames);
   out.time.resize(frames);

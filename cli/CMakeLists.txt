@@ -1,6 +1,6 @@
-add_library(plugflow_cli run_loop.cpp commands.cpp scene_checks.cpp signals.cpp)
+add_library(plugflow_cli run_loop.cpp commands.cpp scene_checks.cpp signals.cpp steady_watch.cpp)
 target_include_directories(plugflow_cli PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(plugflow_cli PUBLIC plugflow_io)
+target_link_libraries(plugflow_cli PUBLIC plugflow_io plugflow_analysis)
 
 add_executable(plugflow plugflow_main.cpp)
 target_link_libraries(plugflow PRIVATE plugflow_cli CLI11::CLI11)

@@ -12,6 +12,7 @@
 #include "cli/run_loop.hpp"
 #include "cli/scene_checks.hpp"
 #include "cli/signals.hpp"
+#include "cli/steady_watch.hpp"
 #include "engine/scene_setup.hpp"
 #include "io/build_info.hpp"
 #include "io/checkpoint.hpp"
@@ -81,10 +82,11 @@ std::string read_text(const std::string& path) {
 
 // Runs the loop to its end and reports; shared by run and resume.
 int drive(Simulation& sim, const Scene& scene, const std::string& scene_toml, const std::string& dir,
-          std::ofstream& log, std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts) {
+          std::ofstream& log, std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts,
+          std::unique_ptr<SteadyWatch> steady) {
   const double start = wall_seconds();
   const std::int64_t first_step = sim.step;
-  RunLoop loop(sim, scene, scene_toml, dir, log, std::move(dump), std::move(contacts));
+  RunLoop loop(sim, scene, scene_toml, dir, log, std::move(dump), std::move(contacts), std::move(steady));
   if (loop.run() == RunOutcome::interrupted) return 0;
   const double seconds = wall_seconds() - start;
   const Observables obs = sim.observe();
@@ -147,15 +149,6 @@ int run_command(const RunOptions& o) {
     print_estimates(log, scene, e);
     log << std::flush;
     std::cerr << "plugflow: " << o.scene_path << " -> " << o.out_dir << " on " << threads << " thread(s)\n";
-    // Keys of the contract whose machinery comes with the analysis work.
-    if (scene.contacts_log && scene.contacts_definition != "overlap")
-      throw InputError(o.scene_path + ": contacts.definition = \"" + scene.contacts_definition +
-                       "\" is not implemented in this version; use \"overlap\"");
-    for (const auto& [on, key] : {std::pair{scene.until_steady, "run.until_steady"}})
-      if (on) {
-        std::cerr << "plugflow: warning: " << key << " is not implemented in this version and is ignored\n";
-        log << "warning: " << key << " is not implemented in this version and is ignored\n";
-      }
     auto progress = [&](const std::string& line) {
       std::cerr << line << "\n";
       log << line << "\n" << std::flush;
@@ -170,7 +163,9 @@ int run_command(const RunOptions& o) {
     if (scene.contacts_log)
       contacts = std::make_unique<ContactLogWriter>(o.out_dir + "/contacts.h5", scene.dt, scene.contacts_definition,
                                                     scene.contacts_zmin, scene.contacts_zmax);
-    return drive(sim, scene, scene_toml, o.out_dir, log, std::move(dump), std::move(contacts));
+    std::unique_ptr<SteadyWatch> steady;
+    if (scene.until_steady) steady = std::make_unique<SteadyWatch>(scene);
+    return drive(sim, scene, scene_toml, o.out_dir, log, std::move(dump), std::move(contacts), std::move(steady));
   });
 }
 
@@ -209,12 +204,18 @@ int resume_command(const std::string& dir, int threads_option) {
               << " thread(s)\n";
     const std::int64_t step = state->step, contact_rows = state->contact_log_rows;
     Simulation sim = restore_checkpoint(std::move(*state), scene.contact);
+    // The watch gets the rows up to the checkpoint before the dump is cut back to them.
+    std::unique_ptr<SteadyWatch> steady;
+    if (scene.until_steady) {
+      steady = std::make_unique<SteadyWatch>(scene);
+      steady->load(dir + "/dump.h5", step, sim.grains.mobile_count());
+    }
     auto dump = std::make_unique<H5mdWriter>(H5mdWriter::reopen(dir + "/dump.h5", step));
     write_xdmf(dir + "/dump.xmf", "dump.h5", sim.grains.size(), dump->frame_times());
     std::unique_ptr<ContactLogWriter> contacts;
     if (scene.contacts_log)
       contacts = std::make_unique<ContactLogWriter>(ContactLogWriter::reopen(dir + "/contacts.h5", contact_rows));
-    return drive(sim, scene, scene_toml, dir, log, std::move(dump), std::move(contacts));
+    return drive(sim, scene, scene_toml, dir, log, std::move(dump), std::move(contacts), std::move(steady));
   });
 }
 

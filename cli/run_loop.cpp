@@ -1,4 +1,5 @@
 #include "cli/run_loop.hpp"
+#include "cli/steady_watch.hpp"
 
 #include <unistd.h>
 
@@ -44,9 +45,28 @@ void write_run_state(const std::string& out_dir, const std::string& state) {
 }
 
 RunLoop::RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, std::string out_dir, std::ostream& log,
-                 std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts)
+                 std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts,
+                 std::unique_ptr<SteadyWatch> steady)
     : sim_(sim), scene_(scene), scene_toml_(std::move(scene_toml)), out_dir_(std::move(out_dir)), log_(log),
-      dump_(std::move(dump)), contacts_(std::move(contacts)) {}
+      dump_(std::move(dump)), contacts_(std::move(contacts)), steady_(std::move(steady)) {}
+
+void RunLoop::write_observables() {
+  const Observables o = sim_.observe();
+  dump_->write_observables(o);
+  if (steady_) steady_->add(o.step, o.time, o.kinetic_translational + o.kinetic_rotational, sim_.grains.mobile_count());
+}
+
+// run.until_steady: at the watch's check steps after the tilt, true once
+// the flow has been steady for run.sample_time or has stopped.
+bool RunLoop::steady_enough() {
+  if (!steady_ || end_step() < 0 || sim_.step <= sim_.settings.tilt_step || !steady_->due(sim_.step)) return false;
+  steady_->check(sim_.settings.tilt_step);
+  if (!steady_->done()) return false;
+  say("run.until_steady: " + steady_->verdict() + "; stopping at step " + std::to_string(sim_.step) + " (t = " +
+      std::to_string(sim_.time()) + " tau), " + std::to_string(end_step() - sim_.step) +
+      " steps before run.steps would end it");
+  return true;
+}
 
 // Ended contacts go to the log when either end lies in the scene's band.
 void RunLoop::drain_contacts() {
@@ -141,10 +161,12 @@ RunOutcome RunLoop::run() {
   std::vector<double> virial;
   if (sim_.step == 0) {
     write_frame(sim_.initial_virial);
-    dump_->write_observables(sim_.observe());
+    write_observables();
   }
+  // A resume at the step where the run stopped as steady stops again.
+  bool stop = steady_enough();
   const double checkpoint_seconds = 60.0 * scene_.checkpoint_minutes;
-  while (end_step() < 0 || sim_.step < end_step()) {
+  while (!stop && (end_step() < 0 || sim_.step < end_step())) {
     if (const int sig = signals::stop_requested()) {
       checkpoint(std::string("signal ") + (sig == SIGINT ? "SIGINT" : "SIGTERM"));
       progress(true);
@@ -161,7 +183,7 @@ RunOutcome RunLoop::run() {
     const bool thermo = next % scene_.thermo_every == 0 || last;
     sim_.advance(thermo || dump, dump ? &virial : nullptr);
     if (thermo) drain_contacts();
-    if (thermo) dump_->write_observables(sim_.observe());
+    if (thermo) write_observables();
     if (dump) write_frame(virial);
     if (end_step() < 0 && thermo && settle_finished(sim_, scene_, kinetic_energy(sim_.grains).total())) {
       sim_.settings.tilt_step = sim_.step;
@@ -176,6 +198,7 @@ RunOutcome RunLoop::run() {
       checkpoint("SIGUSR1");
       say("checkpoint written on SIGUSR1 at step " + std::to_string(sim_.step) + "; the run goes on");
     }
+    if (thermo) stop = steady_enough();
     progress(false);
   }
   checkpoint("end of run");

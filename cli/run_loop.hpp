@@ -14,6 +14,7 @@ namespace plugflow {
 
 class H5mdWriter;
 class ContactLogWriter;
+class SteadyWatch;
 
 enum class RunOutcome { finished, interrupted };
 
@@ -22,8 +23,11 @@ class RunLoop {
   // scene_toml: the resolved scene as written to DIR/scene.toml (it goes
   // into every checkpoint, so a resume can tell it is the same scene).
   // contacts: the contact log, or null when the scene does not log contacts.
+  // steady: the run.until_steady watch (holding the rows so far on a
+  // resume), or null when the scene runs its full steps.
   RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, std::string out_dir, std::ostream& log,
-          std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts);
+          std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts,
+          std::unique_ptr<SteadyWatch> steady);
   ~RunLoop();
   // Runs until the scene's end or a stop signal; throws NumericalFailure,
   // and CheckpointWriteError when a checkpoint cannot be written.
@@ -31,6 +35,8 @@ class RunLoop {
 
  private:
   void write_frame(const std::vector<double>& virial);
+  void write_observables();
+  bool steady_enough();
   void drain_contacts();
   void flush_outputs();
   void checkpoint(const std::string& why);
@@ -44,6 +50,7 @@ class RunLoop {
   std::ostream& log_;
   std::unique_ptr<H5mdWriter> dump_;
   std::unique_ptr<ContactLogWriter> contacts_;
+  std::unique_ptr<SteadyWatch> steady_;
   double wall_start_ = 0, wall_last_progress_ = 0, wall_last_checkpoint_ = 0;
   std::int64_t step_start_ = 0, last_checkpoint_step_ = -1;
 };

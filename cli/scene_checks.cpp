@@ -80,6 +80,12 @@ void print_estimates(std::ostream& out, const Scene& s, const SceneEstimates& e)
       << e.grain_steps << " grain-steps (" << (e.settle_steps > 0 ? "settling at most " : "") ;
   if (e.settle_steps > 0) out << e.settle_steps << " + ";
   out << s.steps << " flow steps; assumes " << kGrainStepsPerSecondPerThread << " grain-steps/s per thread)\n";
+  if (s.until_steady)
+    out << "until steady    stops once steady for run.sample_time = " << s.sample_time
+        << " tau (or at rest), at most run.steps; test: window " << s.steady_window << " tau, " << s.steady_sigmas
+        << " sigma, tolerance " << s.steady_tolerance << ", rest energy " << s.steady_rest_energy << ", "
+        << s.steady_blocks << " blocks, min " << s.steady_min_windows << " windows, accel ratio "
+        << s.steady_accel_ratio << " (plugflow-analyze steady applies the same test)\n";
 }
 
 bool dt_above_limit(const Scene& s, const SceneEstimates& e, std::ostream& err) {

@@ -29,6 +29,8 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   const laws::NormalHooke normal = laws_in.normal;
   const laws::TangentialHistory<kDamped> tangential{laws_in.kt, laws_in.gamma_t, laws_in.mu};
   const double reach = laws_in.reach;
+  const bool cohesive_contacts = req.cohesive_contacts;
+  (void)cohesive_contacts;  // unused without cohesion
   const double dt = req.dt;
   const bool setup = !req.advance_history;
   const std::size_t n = g.size();
@@ -102,11 +104,15 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
           cohesive[2] += sign * fab[2];
         }
 
+        // In contact for the log: overlapping, or inside the well when the
+        // scene counts cohesive contacts (u stays zero until they touch).
+        bool engaged = touching;
+        if constexpr (Cohesion::enabled) engaged = touching || (cohesive_contacts && cohesion.in_range(overlap));
+        if (engaged && list.begin_step[s] < 0) {
+          list.begin_step[s] = req.step;
+          list.begin_height[s] = contact_height;
+        }
         if (touching) {
-          if (list.begin_step[s] < 0) {
-            list.begin_step[s] = req.step;
-            list.begin_height[s] = contact_height;
-          }
           const double mj = g.mass[j];
           const double meff = g.frozen[j] ? mi : mi * mj / (mi + mj);
           const double vx = sign * (vxi - g.vx[j]);
@@ -155,11 +161,13 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
             }
           }
         } else if (list.begin_step[s] >= 0) {
-          if (owner && req.ended)
-            ended[b].push_back({std::min(idi, g.id[j]), std::max(idi, g.id[j]), list.begin_step[s], req.step,
-                                list.begin_height[s], contact_height});
-          list.ux[s] = list.uy[s] = list.uz[s] = 0.0;
-          list.begin_step[s] = -1;
+          list.ux[s] = list.uy[s] = list.uz[s] = 0.0;  // the tangential spring lives while they touch
+          if (!engaged) {
+            if (owner && req.ended)
+              ended[b].push_back({std::min(idi, g.id[j]), std::max(idi, g.id[j]), list.begin_step[s], req.step,
+                                  list.begin_height[s], contact_height});
+            list.begin_step[s] = -1;
+          }
         }
         if constexpr (kVirial) {
           // r_ij (x) F_ij = r_ab (x) F_ab: each grain holds half of each pair.

@@ -30,6 +30,10 @@ struct ForceRequest {
   bool measure = false;         // potential energies and contact count
   std::vector<double>* virial = nullptr;  // if set: 9 per grain, sum_j r_ij (x) F_ij / 2
   std::vector<ContactEnd>* ended = nullptr;  // if set: contacts that ended
+  // Contact begin/end (NeighbourList::begin_step, the log): false: while the
+  // grains overlap; true: while the pair is inside the cohesive well (same
+  // as overlap in a scene without cohesion).
+  bool cohesive_contacts = false;
 };
 
 // Computes fx..tz for every grain (zero for frozen ones) and the tally.

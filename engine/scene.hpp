@@ -37,7 +37,13 @@ struct Scene {
   double dt = 1e-4;
   std::int64_t steps = 0;  // flow steps after the tilt
   int threads = 0;         // 0: OpenMP's default (OMP_NUM_THREADS)
-  bool until_steady = false;
+  bool until_steady = false;  // stop once steady for sample_time (or at rest), at the latest after `steps`
+  double sample_time = 20.0;  // tau of steady flow an until_steady run samples before it stops
+  // [steady]: the steady-state test of analysis/steady_state.hpp (SteadyTest,
+  // same defaults) that run.until_steady applies to the kinetic energy
+  double steady_window = 20.0, steady_sigmas = 3.0, steady_tolerance = 0.05, steady_rest_energy = 1e-4;
+  int steady_blocks = 10;
+  double steady_min_windows = 2.0, steady_accel_ratio = 0.8;
   // [output]
   std::int64_t dump_every = 10000, thermo_every = 1000, checkpoint_every = 100000;
   double checkpoint_minutes = 30.0;

@@ -12,6 +12,7 @@ SimulationSettings settings_for(const Scene& scene) {
   s.skin = scene.skin;
   s.sort_every_builds = scene.sort_every;
   s.log_contacts = scene.contacts_log;
+  s.cohesive_contacts = scene.contacts_definition == "cohesive";
   return s;
 }
 

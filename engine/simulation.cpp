@@ -26,6 +26,7 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
   r.measure = measure;
   r.virial = virial;
   r.ended = settings.log_contacts ? &ended_contacts : nullptr;
+  r.cohesive_contacts = settings.cohesive_contacts;
   return r;
 }
 

@@ -31,6 +31,10 @@ struct SimulationSettings {
   int sort_every_builds = 10;    // cell-sort the store every this many list builds
   double runaway_overlap = 0.25; // fraction of the smaller diameter that stops the run
   bool log_contacts = false;
+  // What counts as a contact for the log (SPEC 4): false: overlap (delta >
+  // 0); true: inside the cohesive well (delta > -ell * cutoff), the
+  // tangential spring still only while delta > 0.
+  bool cohesive_contacts = false;
 };
 
 // Cumulative energy budget (SPEC 3): KE - KE0 = W - pending + T - T0 to round-off.

@@ -36,7 +36,8 @@ void serialize(Archive& ar, ContactEnd& e) {
 }
 template <class Archive>
 void serialize(Archive& ar, SimulationSettings& s) {
-  ar(s.dt, s.gravity_g, s.angle_deg, s.tilt_step, s.skin, s.sort_every_builds, s.runaway_overlap, s.log_contacts);
+  ar(s.dt, s.gravity_g, s.angle_deg, s.tilt_step, s.skin, s.sort_every_builds, s.runaway_overlap, s.log_contacts,
+     s.cohesive_contacts);
 }
 template <class Archive>
 void serialize(Archive& ar, EnergyBudget& b) {

@@ -15,7 +15,7 @@
 
 namespace plugflow {
 
-inline constexpr std::uint32_t kCheckpointFormatVersion = 1;
+inline constexpr std::uint32_t kCheckpointFormatVersion = 2;  // 2: settings.cohesive_contacts
 
 // Everything the next step depends on, beyond the scene itself.
 struct CheckpointState {

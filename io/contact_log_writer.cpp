@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <functional>
 #include <limits>
 #include <stdexcept>
 
@@ -110,15 +111,18 @@ OpenLog open_log(hid_t f, const std::string& path) {
   return log;
 }
 
-// The readers' rule (see the header).
+// The readers' rule (see the header), scanning end_step a chunk at a time.
 std::size_t complete_rows(const OpenLog& log, const std::string& path) {
   hsize_t rows = std::numeric_limits<hsize_t>::max();
   for (int c = 0; c < kColumns; ++c) rows = std::min(rows, extent0(log.ds[c].get(), path, column_name(c)));
-  const std::vector<std::int64_t> end =
-      read_rows<std::int64_t>(log.ds[kEndStep].get(), rows, H5T_NATIVE_INT64, path, column_name(kEndStep));
-  std::size_t keep = 0;
-  while (keep < end.size() && end[keep] >= 0) ++keep;
-  return keep;
+  for (hsize_t first = 0; first < rows; first += kChunkRows) {
+    const hsize_t count = std::min<hsize_t>(kChunkRows, rows - first);
+    const std::vector<std::int64_t> end = read_rows<std::int64_t>(log.ds[kEndStep].get(), first, count,
+                                                                  H5T_NATIVE_INT64, path, column_name(kEndStep));
+    for (hsize_t k = 0; k < count; ++k)
+      if (end[k] < 0) return first + k;
+  }
+  return rows;
 }
 
 }  // namespace
@@ -335,31 +339,60 @@ const std::string& ContactLogWriter::path() const {
   return impl_ ? impl_->path : none;
 }
 
-ContactLogRows read_contact_log(const std::string& path) {
+void read_contact_log_chunks(const std::string& path, std::size_t chunk_rows,
+                             const std::function<void(const ContactLogRows&)>& visit) {
   if (!std::filesystem::exists(path)) throw InputError(path + ": no such contact log");
+  if (chunk_rows == 0) throw std::invalid_argument("read_contact_log_chunks: chunk_rows must be positive");
   QuietErrors quiet;
   hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, H5P_DEFAULT);
   if (f < 0) f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);  // already open plain here
   if (f < 0) throw InputError(describe(path, "cannot open the contact log"));
   Handle file(f, H5Fclose);
   const OpenLog log = open_log(f, path);
-  ContactLogRows out;
-  out.dt = read_attr_double(log.group.get(), "dt", path);
-  out.definition = read_attr_string(log.group.get(), "definition", path);
-  out.zmin = read_attr_double(log.group.get(), "zmin", path);
-  out.zmax = read_attr_double(log.group.get(), "zmax", path);
-  out.creator = read_attr_string(log.group.get(), "creator", path);
+  ContactLogRows chunk;
+  chunk.dt = read_attr_double(log.group.get(), "dt", path);
+  chunk.definition = read_attr_string(log.group.get(), "definition", path);
+  chunk.zmin = read_attr_double(log.group.get(), "zmin", path);
+  chunk.zmax = read_attr_double(log.group.get(), "zmax", path);
+  chunk.creator = read_attr_string(log.group.get(), "creator", path);
   const hsize_t rows = complete_rows(log, path);
-  std::vector<std::int64_t>* ints[kColumns] = {&out.id_a, &out.id_b, &out.begin_step, nullptr,
-                                               nullptr,   nullptr,   nullptr,         &out.end_step};
-  std::vector<double>* reals[kColumns] = {nullptr,           nullptr,       nullptr,         &out.begin_time,
-                                          &out.begin_height, &out.end_time, &out.end_height, nullptr};
-  for (int c = 0; c < kColumns; ++c) {
-    if (ints[c] != nullptr)
-      *ints[c] = read_rows<std::int64_t>(log.ds[c].get(), rows, H5T_NATIVE_INT64, path, column_name(c));
-    else
-      *reals[c] = read_rows<double>(log.ds[c].get(), rows, H5T_NATIVE_DOUBLE, path, column_name(c));
-  }
+  std::vector<std::int64_t>* ints[kColumns] = {&chunk.id_a, &chunk.id_b, &chunk.begin_step, nullptr,
+                                               nullptr,     nullptr,     nullptr,           &chunk.end_step};
+  std::vector<double>* reals[kColumns] = {nullptr,             nullptr,         nullptr,          &chunk.begin_time,
+                                          &chunk.begin_height, &chunk.end_time, &chunk.end_height, nullptr};
+  hsize_t first = 0;
+  do {  // an empty log still reports its attributes once
+    const hsize_t count = std::min<hsize_t>(chunk_rows, rows - first);
+    for (int c = 0; c < kColumns; ++c) {
+      if (ints[c] != nullptr)
+        *ints[c] = read_rows<std::int64_t>(log.ds[c].get(), first, count, H5T_NATIVE_INT64, path, column_name(c));
+      else
+        *reals[c] = read_rows<double>(log.ds[c].get(), first, count, H5T_NATIVE_DOUBLE, path, column_name(c));
+    }
+    visit(chunk);
+    first += count;
+  } while (first < rows);
+}
+
+ContactLogRows read_contact_log(const std::string& path) {
+  ContactLogRows out;
+  bool first = true;
+  read_contact_log_chunks(path, std::numeric_limits<std::size_t>::max(), [&](const ContactLogRows& chunk) {
+    if (first) {
+      out = chunk;
+      first = false;
+      return;
+    }
+    auto append = [](auto& to, const auto& from) { to.insert(to.end(), from.begin(), from.end()); };
+    append(out.id_a, chunk.id_a);
+    append(out.id_b, chunk.id_b);
+    append(out.begin_step, chunk.begin_step);
+    append(out.end_step, chunk.end_step);
+    append(out.begin_time, chunk.begin_time);
+    append(out.end_time, chunk.end_time);
+    append(out.begin_height, chunk.begin_height);
+    append(out.end_height, chunk.end_height);
+  });
   return out;
 }
 

@@ -34,6 +34,7 @@
 //
 // Not covered: power loss or a kernel crash (nothing is fsync'ed).
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -96,5 +97,10 @@ struct ContactLogRows {
   std::string creator;
 };
 ContactLogRows read_contact_log(const std::string& path);
+// The same rows, `chunk_rows` at a time, in row order, for logs too big to
+// hold: visit() sees each chunk (attributes filled in every time; an empty
+// log gives one empty chunk). Same errors as read_contact_log.
+void read_contact_log_chunks(const std::string& path, std::size_t chunk_rows,
+                             const std::function<void(const ContactLogRows&)>& visit);
 
 }  // namespace plugflow

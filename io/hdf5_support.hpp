@@ -107,17 +107,24 @@ void write_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t start, hsiz
 void set_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t rows, const std::string& path,
               const std::string& what);
 
+// Rows [first, first + rows) of a 1-D or row-major dataset's first dimension
+// (1-D datasets only: the element count is rows).
 template <class T>
-std::vector<T> read_rows(hid_t ds, hsize_t rows, hid_t type, const std::string& path, const std::string& what) {
+std::vector<T> read_rows(hid_t ds, hsize_t first, hsize_t rows, hid_t type, const std::string& path,
+                         const std::string& what) {
   std::vector<T> out(rows);
   if (rows == 0) return out;
   Handle fspace = checked(H5Dget_space(ds), H5Sclose, path, "cannot get dataspace of " + what);
-  const hsize_t start[1] = {0}, count[1] = {rows};
+  const hsize_t start[1] = {first}, count[1] = {rows};
   checked(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, count, nullptr), path,
           "cannot select rows of " + what);
   Handle mspace = checked(H5Screate_simple(1, count, nullptr), H5Sclose, path, "cannot create dataspace");
   checked(H5Dread(ds, type, mspace.get(), fspace.get(), H5P_DEFAULT, out.data()), path, "cannot read " + what);
   return out;
+}
+template <class T>
+std::vector<T> read_rows(hid_t ds, hsize_t rows, hid_t type, const std::string& path, const std::string& what) {
+  return read_rows<T>(ds, 0, rows, type, path, what);
 }
 
 // Lets H5Fopen take a file whose writer was killed, as `h5clear -s -m` does:

@@ -67,6 +67,14 @@ const std::vector<KeyDef>& key_defs() {
       {"run", "steps", [](Scene& s) -> Ref { return &s.steps; }},
       {"run", "threads", [](Scene& s) -> Ref { return &s.threads; }},
       {"run", "until_steady", [](Scene& s) -> Ref { return &s.until_steady; }},
+      {"run", "sample_time", [](Scene& s) -> Ref { return &s.sample_time; }},
+      {"steady", "window", [](Scene& s) -> Ref { return &s.steady_window; }},
+      {"steady", "sigmas", [](Scene& s) -> Ref { return &s.steady_sigmas; }},
+      {"steady", "tolerance", [](Scene& s) -> Ref { return &s.steady_tolerance; }},
+      {"steady", "rest_energy", [](Scene& s) -> Ref { return &s.steady_rest_energy; }},
+      {"steady", "blocks", [](Scene& s) -> Ref { return &s.steady_blocks; }},
+      {"steady", "min_windows", [](Scene& s) -> Ref { return &s.steady_min_windows; }},
+      {"steady", "accel_ratio", [](Scene& s) -> Ref { return &s.steady_accel_ratio; }},
       {"output", "dump_every", [](Scene& s) -> Ref { return &s.dump_every; }},
       {"output", "thermo_every", [](Scene& s) -> Ref { return &s.thermo_every; }},
       {"output", "checkpoint_every", [](Scene& s) -> Ref { return &s.checkpoint_every; }},
@@ -486,6 +494,14 @@ class Reader {
     require(s.steps >= 0, "run.steps", "an integer >= 0", s.steps);
     require(s.threads >= 0, "run.threads", "an integer >= 0 (0 = OpenMP's default)",
             std::int64_t{s.threads});
+    positive("run.sample_time", s.sample_time);
+    positive("steady.window", s.steady_window);
+    positive("steady.sigmas", s.steady_sigmas);
+    nonneg("steady.tolerance", s.steady_tolerance);
+    nonneg("steady.rest_energy", s.steady_rest_energy);
+    require(s.steady_blocks >= 3, "steady.blocks", "an integer >= 3", std::int64_t{s.steady_blocks});
+    require(s.steady_min_windows >= 1, "steady.min_windows", "a number >= 1", s.steady_min_windows);
+    nonneg("steady.accel_ratio", s.steady_accel_ratio);
     require(s.dump_every >= 0, "output.dump_every", "an integer >= 0 (0 = never)", s.dump_every);
     require(s.thermo_every > 0, "output.thermo_every", "an integer > 0", s.thermo_every);
     require(s.checkpoint_every >= 0, "output.checkpoint_every", "an integer >= 0 (0 = never)",

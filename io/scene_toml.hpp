@@ -12,7 +12,8 @@
 //   [contact]   kn, kt, gamma_n, gamma_t, mu
 //   [cohesion]  A, ell, cutoff
 //   [neighbour] skin, sort_every
-//   [run]       dt, steps, threads, until_steady
+//   [run]       dt, steps, threads, until_steady, sample_time
+//   [steady]    window, sigmas, tolerance, rest_energy, blocks, min_windows, accel_ratio
 //   [output]    dump_every, thermo_every, checkpoint_every, checkpoint_minutes, keep_checkpoints
 //   [contacts]  log, definition, zmin, zmax
 // Any other table or key is an error that suggests the nearest valid one.

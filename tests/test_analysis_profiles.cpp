@@ -338,14 +338,19 @@ TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
 #ifdef PLUGFLOW_ANALYZE_BINARY
   {
     const std::string dir = s.str();
+    // By default profiles want the steady window; this dump is too short to be steady.
     Run r = run_analyze("profiles " + dir, s);
+    CHECK(r.status == 2);
+    CHECK(r.stderr_text.find("never reached steady state") != std::string::npos);
+    CHECK(r.stderr_text.find("--unsteady") != std::string::npos);
+    r = run_analyze("profiles " + dir + " --unsteady", s);
     CHECK(r.status == 0);
     const std::string csv = slurp(s.path / "analysis" / "profiles.csv");
     CHECK(csv.rfind("# window [3, 9] tau", 0) == 0);
     CHECK(csv.find("frames used: 7") != std::string::npos);
     CHECK(csv.find("\nz,phi,phi_err,vx,vx_err,vy,vy_err,vz,vz_err,gdot,gdot_err,T,T_err,coordination,") !=
           std::string::npos);
-    r = run_analyze("profiles " + dir + " --json --bin 2", s);
+    r = run_analyze("profiles " + dir + " --json --bin 2 --unsteady", s);
     CHECK(r.status == 0);
     const nlohmann::json j = nlohmann::json::parse(r.stdout_text);
     CHECK(j["frames"] == 7);
@@ -377,7 +382,7 @@ TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
     w.write_frame(0, 0.0, g, virial);
     w.write_frame(10, 1.0, g, virial);
     w.flush();
-    const Run r = run_analyze("profiles " + live.str() + " --json", s);
+    const Run r = run_analyze("profiles " + live.str() + " --json --unsteady", s);
     CHECK(r.status == 0);
     CAPTURE(r.stderr_text);
     if (r.status == 0) CHECK(nlohmann::json::parse(r.stdout_text)["frames"] == 2);

@@ -191,8 +191,8 @@ TEST_CASE("scene: a full scene parses into the right fields") {
   CHECK(s.contacts_definition == "cohesive");
   CHECK(s.contacts_zmin == 70.0);
   CHECK(s.contacts_zmax == 100.0);
-  // Only the [initial] keys were left out.
-  CHECK(r.defaulted.size() == 2);
+  // Only the [initial] keys, run.sample_time and [steady] were left out.
+  CHECK(r.defaulted.size() == 10);
   CHECK(has(r.defaulted, "initial.lammps_data = \"\""));
   CHECK(has(r.defaulted, "initial.frozen_types = []"));
 }
@@ -204,7 +204,10 @@ TEST_CASE("scene: defaults are filled in and listed") {
   expect.pile_count = 100;
   check_same(r.scene, expect);
   CHECK(r.scene.contact.kt == plugflow::ContactParams{}.kt);
-  CHECK(r.defaulted.size() == 34);  // every key but pile.count
+  CHECK(r.defaulted.size() == 42);  // every key but pile.count
+  CHECK(has(r.defaulted, "run.sample_time = 20.0"));
+  CHECK(has(r.defaulted, "steady.window = 20.0"));
+  CHECK(has(r.defaulted, "steady.blocks = 10"));
   CHECK(has(r.defaulted, "run.dt = 0.0001"));
   CHECK(has(r.defaulted, "box.lx = 40.0"));
   CHECK(has(r.defaulted, "contact.kn = 200000.0"));

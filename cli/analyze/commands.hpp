@@ -41,7 +41,8 @@ struct SteadyTest;
 
 namespace plugflow::analyze {
 // The steady-state test's options (steady_command.cpp), for every command
-// that classifies runs.
-void add_steady_test_options(CLI::App& cmd, analysis::SteadyTest& test);
+// that classifies runs: --window, --sigmas, ... each after `prefix` (e.g.
+// "steady-" gives --steady-window where the plain names are taken).
+void add_steady_test_options(CLI::App& cmd, analysis::SteadyTest& test, const std::string& prefix = "");
 
 }  // namespace plugflow::analyze

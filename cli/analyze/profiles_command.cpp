@@ -1,7 +1,13 @@
-// plugflow-analyze profiles DIR... [--from T] [--to T] [--bin B] [--blocks N] [--json]
+// plugflow-analyze profiles DIR... [--from T] [--to T] [--unsteady] [--bin B] [--blocks N]
+//   [--steady-window T ...] [--json]
 // (SPEC 4, 5): height profiles of phi, v, gdot, T, coordination and stress
 // from DIR/dump.h5 over a time window, with block-averaged errors and the
-// momentum balance (theta, g from DIR/scene.toml). Writes
+// momentum balance (theta, g from DIR/scene.toml).
+// The window: --from/--to when given (either one; the other end open: the
+// tilt, the last frame); else the steady window of the kinetic-energy test
+// (analysis/steady_state.hpp, thresholds --steady-*), and a run that is not
+// steady is an error (exit 2) unless --unsteady asks for the whole flow
+// from the tilt to the last frame. Writes
 // DIR/analysis/profiles.csv (conventions: analysis/profiles.hpp). Prints one
 // line per run; --json prints one object: the keys below for one DIR,
 // {"runs": [ {...}, ... ]} for several. NaN values are null.
@@ -16,6 +22,7 @@
 
 #include "analysis/dump_reader.hpp"
 #include "analysis/profiles.hpp"
+#include "analysis/steady_state.hpp"
 #include "cli/analyze/commands.hpp"
 #include "io/input_error.hpp"
 #include "io/scene_toml.hpp"
@@ -28,6 +35,8 @@ struct ProfilesCli {
   std::optional<double> from, to;
   double bin = 1.0;
   std::size_t blocks = 5;
+  bool unsteady = false;
+  analysis::SteadyTest test;
 };
 
 nlohmann::json to_json(const std::string& dir, const std::string& csv, const analysis::Profiles& p) {
@@ -61,8 +70,13 @@ nlohmann::json to_json(const std::string& dir, const std::string& csv, const ana
 
 Command add_profiles(CLI::App& cmd) {
   auto options = std::make_shared<ProfilesCli>();
-  cmd.add_option("--from", options->from, "window start, tau (default: the tilt, from /observables/angle_deg)");
-  cmd.add_option("--to", options->to, "window end, tau (default: the last frame)");
+  cmd.add_option("--from", options->from,
+                 "window start, tau (default: the steady window; with --to alone: the tilt)");
+  cmd.add_option("--to", options->to, "window end, tau (default: the steady window; with --from alone: the last frame)");
+  cmd.add_flag("--unsteady", options->unsteady,
+               "without --from/--to: average the whole flow, from the tilt to the last frame, even if the run is not "
+               "steady");
+  add_steady_test_options(cmd, options->test, "steady-");
   cmd.add_option("--bin", options->bin, "slab thickness, d")->capture_default_str()->check(CLI::PositiveNumber);
   cmd.add_option("--blocks", options->blocks, "blocks for the error bars (fewer if fewer frames)")
       ->capture_default_str()
@@ -80,12 +94,25 @@ Command add_profiles(CLI::App& cmd) {
         analysis::ProfileOptions o;
         o.from = options->from;
         o.to = options->to;
+        const analysis::DumpReader dump(dir);  // first: says what the dump lacks
+        std::string window_rule;
+        if (!o.from && !o.to && !options->unsteady) {
+          const analysis::SteadyResult r = analysis::classify_run(dir, options->test);
+          if (r.cls != analysis::SteadyClass::steady)
+            throw InputError(dir + ": the run never reached steady state (" + std::string(analysis::to_string(r.cls)) +
+                             ": " + r.message +
+                             "); profiles average the steady window by default: give the window with --from/--to, "
+                             "or pass --unsteady to average the whole flow");
+          o.from = r.t0;
+          o.to = r.t1;
+          window_rule = "steady window of the kinetic-energy test (" + options->test.describe() + ")";
+        }
         o.bin = options->bin;
         o.blocks = options->blocks;
         o.angle_deg = scene.angle_deg;
         o.g = scene.g;
-        const analysis::DumpReader dump(dir);
-        const analysis::Profiles p = analysis::compute_profiles(dump, o);
+        analysis::Profiles p = analysis::compute_profiles(dump, o);
+        if (!window_rule.empty()) p.from_rule = window_rule;
         const fs::path out_dir = fs::path(dir) / "analysis";
         std::error_code ec;
         fs::create_directories(out_dir, ec);

@@ -22,17 +22,18 @@ namespace plugflow::analyze {
 
 // Shared with the other commands that classify runs (phase): the test's
 // options, with the defaults of analysis::SteadyTest.
-void add_steady_test_options(CLI::App& cmd, analysis::SteadyTest& test) {
-  cmd.add_option("--window", test.window, "steady-state window, tau")->capture_default_str();
-  cmd.add_option("--sigmas", test.sigmas, "a trend is significant at this many standard errors")->capture_default_str();
-  cmd.add_option("--tolerance", test.tolerance, "relative change across a window that counts as none")
+void add_steady_test_options(CLI::App& cmd, analysis::SteadyTest& test, const std::string& prefix) {
+  const std::string p = "--" + prefix;
+  cmd.add_option(p + "window", test.window, "steady-state window, tau")->capture_default_str();
+  cmd.add_option(p + "sigmas", test.sigmas, "a trend is significant at this many standard errors")->capture_default_str();
+  cmd.add_option(p + "tolerance", test.tolerance, "relative change across a window that counts as none")
       ->capture_default_str();
-  cmd.add_option("--rest-energy", test.rest_energy, "kinetic energy per grain below which grains are at rest, m g d")
+  cmd.add_option(p + "rest-energy", test.rest_energy, "kinetic energy per grain below which grains are at rest, m g d")
       ->capture_default_str();
-  cmd.add_option("--blocks", test.blocks, "blocks per window for the autocorrelation-safe errors")->capture_default_str();
-  cmd.add_option("--min-windows", test.min_windows, "flow shorter than this many windows is undetermined")
+  cmd.add_option(p + "blocks", test.blocks, "blocks per window for the autocorrelation-safe errors")->capture_default_str();
+  cmd.add_option(p + "min-windows", test.min_windows, "flow shorter than this many windows is undetermined")
       ->capture_default_str();
-  cmd.add_option("--accel-ratio", test.accel_ratio,
+  cmd.add_option(p + "accel-ratio", test.accel_ratio,
                  "growth counts as slowing (not unstable) if the last window's slope is significantly below this "
                  "times the window before's")
       ->capture_default_str();
