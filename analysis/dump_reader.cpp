@@ -181,10 +181,13 @@ void read_frame_rows(const Series& s, std::size_t n, std::size_t k, hid_t mem_ty
   const hsize_t w = s.width == 0 ? 1 : s.width;
   out.resize(n * w);
   Handle fspace(H5Dget_space(s.value.get()), H5Sclose);
+  // The memory space has the file selection's rank and shape: then HDF5
+  // maps whole chunks at once instead of iterating the selection element by
+  // element (a different shape took about half of a profiles run).
+  const int rank = s.width == 0 ? 2 : 3;
   const hsize_t start[3] = {k, 0, 0};
   const hsize_t count[3] = {1, n, w};
-  const hsize_t mcount[1] = {n * w};
-  Handle mspace(H5Screate_simple(1, mcount, nullptr), H5Sclose);
+  Handle mspace(H5Screate_simple(rank, count, nullptr), H5Sclose);
   if (!fspace.valid() || !mspace.valid() ||
       H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, count, nullptr) < 0 ||
       H5Dread(s.value.get(), mem_type, mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)

@@ -50,7 +50,8 @@ struct SlabSums {
 
 // Per-frame scratch, reused from frame to frame.
 struct Workspace {
-  std::vector<std::size_t> cell_of, cell_start, cell_items;
+  std::vector<std::size_t> cell_of, cell_start, cell_items, fill;
+  std::vector<double> packed;  // positions in cell order, 3 per grain
   std::vector<std::uint32_t> contacts;
 };
 
@@ -61,8 +62,49 @@ double wrap(double x, double length) {
   return r;
 }
 
+// The distinct cells c - 1, c, c + 1 of a periodic row of nc cells, as at
+// most two runs of consecutive cells [first, last] (cells of a row are
+// consecutive in the cell list, so a run is one range of grains).
+struct Around {
+  std::size_t first[2], last[2];
+  int runs = 0;
+};
+std::vector<Around> around(std::size_t nc) {
+  std::vector<Around> out(nc);
+  for (std::size_t c = 0; c < nc; ++c) {
+    Around& a = out[c];
+    if (nc <= 3) {
+      a.first[0] = 0, a.last[0] = nc - 1, a.runs = 1;
+    } else if (c == 0) {
+      a.first[0] = 0, a.last[0] = 1, a.first[1] = a.last[1] = nc - 1, a.runs = 2;
+    } else if (c == nc - 1) {
+      a.first[0] = 0, a.last[0] = 0, a.first[1] = nc - 2, a.last[1] = nc - 1, a.runs = 2;
+    } else {
+      a.first[0] = c - 1, a.last[0] = c + 1, a.runs = 1;
+    }
+  }
+  return out;
+}
+
+// Minimum image of a difference along a periodic edge: the same value as
+// d - length * nearbyint(d / length) (a pair near half an edge apart is far
+// from touching, so ties cannot change a count), without the libm call.
+inline double minimum_image(double d, double length, double half) {
+  if (d > half) {
+    d -= length;
+    if (d > half) d -= length * std::nearbyint(d / length);  // unwrapped input
+  } else if (d < -half) {
+    d += length;
+    if (d < -half) d -= length * std::nearbyint(d / length);
+  }
+  return d;
+}
+
 // Number of overlapping neighbours (centre distance < 2 R, any neighbour)
-// of every grain, with a cell list; minimum image in x and y.
+// of every grain, with a cell list; minimum image in x and y. Positions are
+// copied in cell order so that a cell's neighbours are close in memory;
+// grains are counted in parallel, each writing only its own count (integers:
+// the same for any thread count).
 void count_contacts(const Frame& fr, double lx, double ly, Workspace& ws) {
   const std::size_t n = fr.id.size();
   const double reach = 2.0 * kRadius;
@@ -94,42 +136,41 @@ void count_contacts(const Frame& fr, double lx, double ly, Workspace& ws) {
     ++ws.cell_start[ws.cell_of[i] + 1];
   }
   for (std::size_t c = 0; c < cells; ++c) ws.cell_start[c + 1] += ws.cell_start[c];
-  {
-    std::vector<std::size_t> fill(ws.cell_start.begin(), ws.cell_start.end() - 1);
-    for (std::size_t i = 0; i < n; ++i) ws.cell_items[fill[ws.cell_of[i]]++] = i;
+  ws.fill.assign(ws.cell_start.begin(), ws.cell_start.end() - 1);
+  ws.packed.resize(3 * n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t slot = ws.fill[ws.cell_of[i]]++;
+    ws.cell_items[slot] = i;
+    for (int a = 0; a < 3; ++a) ws.packed[3 * slot + a] = fr.position[3 * i + a];
   }
   ws.contacts.assign(n, 0);
-  const double reach2 = reach * reach;
-  std::vector<std::size_t> xs, ys;
-  auto neighbours = [](std::size_t c, std::size_t nc, std::vector<std::size_t>& out) {
-    out.clear();
-    for (int d = -1; d <= 1; ++d) {
-      const auto v = static_cast<std::size_t>((static_cast<long>(c) + static_cast<long>(nc) + d) % static_cast<long>(nc));
-      if (std::find(out.begin(), out.end(), v) == out.end()) out.push_back(v);
-    }
-  };
-  for (std::size_t i = 0; i < n; ++i) {
+  const double reach2 = reach * reach, half_lx = 0.5 * lx, half_ly = 0.5 * ly;
+  const std::vector<Around> xs = around(ncx), ys = around(ncy);
+  const double* pos = ws.packed.data();
+  const std::size_t* start = ws.cell_start.data();
+  const auto slots = static_cast<std::ptrdiff_t>(n);
+#pragma omp parallel for schedule(static)
+  for (std::ptrdiff_t si = 0; si < slots; ++si) {
+    const auto self = static_cast<std::size_t>(si);
+    const std::size_t i = ws.cell_items[self];
     if (fr.frozen[i]) continue;  // counted for mobile grains only
     const std::size_t c = ws.cell_of[i];
     const std::size_t cx = c % ncx, cy = (c / ncx) % ncy, cz = c / (ncx * ncy);
-    neighbours(cx, ncx, xs);
-    neighbours(cy, ncy, ys);
-    const double xi = fr.position[3 * i], yi = fr.position[3 * i + 1], zi = fr.position[3 * i + 2];
+    const double xi = pos[3 * self], yi = pos[3 * self + 1], zi = pos[3 * self + 2];
     std::uint32_t k = 0;
     for (std::size_t z = (cz == 0 ? 0 : cz - 1); z <= std::min(ncz - 1, cz + 1); ++z)
-      for (std::size_t y : ys)
-        for (std::size_t x : xs) {
-          const std::size_t cell = (z * ncy + y) * ncx + x;
-          for (std::size_t s = ws.cell_start[cell]; s < ws.cell_start[cell + 1]; ++s) {
-            const std::size_t j = ws.cell_items[s];
-            if (j == i) continue;
-            double dx = xi - fr.position[3 * j], dy = yi - fr.position[3 * j + 1];
-            const double dz = zi - fr.position[3 * j + 2];
-            dx -= lx * std::nearbyint(dx / lx);
-            dy -= ly * std::nearbyint(dy / ly);
-            if (dx * dx + dy * dy + dz * dz < reach2) ++k;
+      for (int b = 0; b < ys[cy].runs; ++b)
+        for (std::size_t y = ys[cy].first[b]; y <= ys[cy].last[b]; ++y)
+          for (int a = 0; a < xs[cx].runs; ++a) {
+            const std::size_t row = (z * ncy + y) * ncx;
+            for (std::size_t s = start[row + xs[cx].first[a]]; s < start[row + xs[cx].last[a] + 1]; ++s) {
+              if (s == self) continue;
+              const double dz = zi - pos[3 * s + 2];
+              const double dx = minimum_image(xi - pos[3 * s], lx, half_lx);
+              const double dy = minimum_image(yi - pos[3 * s + 1], ly, half_ly);
+              if (dx * dx + dy * dy + dz * dz < reach2) ++k;
+            }
           }
-        }
     ws.contacts[i] = k;
   }
 }

@@ -1,3 +1,5 @@
 # Benchmarks: programs that print a table; scripts beside them run them.
 add_executable(checkpoint_speed checkpoint_speed.cpp)
 target_link_libraries(checkpoint_speed PRIVATE plugflow_io)
+add_executable(make_synthetic_dump make_synthetic_dump.cpp)
+target_link_libraries(make_synthetic_dump PRIVATE plugflow_io)
