@@ -13,6 +13,16 @@ struct Box {
   static double image(double d, double length) { return d - length * std::nearbyint(d / length); }
   double image_x(double dx) const { return image(dx, lx); }
   double image_y(double dy) const { return image(dy, ly); }
+  // The same for |d| < 1.5 length (grains wrapped into the box at each list
+  // build, moved less than the skin since): one compare, no rounding call.
+  // Also antisymmetric bitwise; equal to image() except at |d| = length/2
+  // exactly, where either image is the nearest.
+  static double image_near(double d, double length) {
+    const double half = 0.5 * length;
+    return d > half ? d - length : (d < -half ? d + length : d);
+  }
+  double image_near_x(double dx) const { return image_near(dx, lx); }
+  double image_near_y(double dy) const { return image_near(dy, ly); }
 
   // Brings a coordinate back into [0, length); returns the image shift applied.
   static int wrap(double& x, double length) {

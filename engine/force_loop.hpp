@@ -1,9 +1,8 @@
 #pragma once
-// The pair force loop over the full neighbour list. Each mobile grain sums
-// its own contacts in neighbour-id order and writes only its own force, so
-// the result is bitwise independent of the thread count and storage order.
-// Each pair is evaluated in the orientation of the smaller id, which makes
-// the two copies of a contact (and its history) identical.
+// The pair force loop: each pair evaluated once, in the orientation of the
+// smaller id, then each mobile grain sums its pairs in neighbour-id order
+// and writes only its own force (see force_loop.cpp), so the result is
+// bitwise independent of the thread count and storage order.
 #include <cstdint>
 #include <vector>
 

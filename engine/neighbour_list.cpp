@@ -98,7 +98,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
     }
   };
 
-  // Count, scan, fill.
+  // Count, scan, fill the full view; then number the pairs by owner.
   offset.assign(n + 1, 0);
 #pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
@@ -110,12 +110,10 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   std::partial_sum(offset.begin(), offset.end(), offset.begin());
   const std::size_t slots = offset[n];
   neighbour.resize(slots);
-  ux.assign(slots, 0.0);
-  uy.assign(slots, 0.0);
-  uz.assign(slots, 0.0);
-  begin_step.assign(slots, -1);
-  begin_height.assign(slots, 0.0);
-
+  slot_pair.resize(slots);
+  // owns(i, j): i evaluates the pair (the smaller id, or the mobile one of a mobile-frozen pair).
+  auto owns = [&](std::size_t i, std::uint32_t j) { return grains.frozen[j] || grains.id[i] < grains.id[j]; };
+  pair_offset.assign(n + 1, 0);
 #pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (grains.frozen[i]) continue;
@@ -124,37 +122,79 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
     std::sort(neighbour.begin() + static_cast<std::ptrdiff_t>(offset[i]),
               neighbour.begin() + static_cast<std::ptrdiff_t>(offset[i + 1]),
               [&](std::uint32_t a, std::uint32_t b) { return grains.id[a] < grains.id[b]; });
-    for (s = offset[i]; s < offset[i + 1]; ++s) {
-      const std::int64_t id_i = grains.id[i], id_j = grains.id[neighbour[s]];
-      const ContactRecord* rec = history.find(std::min(id_i, id_j), std::max(id_i, id_j));
-      if (!rec) continue;
-      ux[s] = rec->ux;
-      uy[s] = rec->uy;
-      uz[s] = rec->uz;
-      begin_step[s] = rec->begin_step;
-      begin_height[s] = rec->begin_height;
+    std::size_t owned = 0;
+    for (s = offset[i]; s < offset[i + 1]; ++s) owned += owns(i, neighbour[s]) ? 1 : 0;
+    pair_offset[i + 1] = owned;
+  }
+  std::partial_sum(pair_offset.begin(), pair_offset.end(), pair_offset.begin());
+  const std::size_t pairs = pair_offset[n];
+  pair_other.resize(pairs);
+  ux.assign(pairs, 0.0);
+  uy.assign(pairs, 0.0);
+  uz.assign(pairs, 0.0);
+  begin_step.assign(pairs, -1);
+  begin_height.assign(pairs, 0.0);
+  forces.resize(pairs);
+
+  // Owned slots first: they number the pairs and bring back their history.
+#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
+  for (std::size_t i = 0; i < n; ++i) {
+    std::size_t p = pair_offset[i];
+    for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
+      const std::uint32_t j = neighbour[s];
+      if (!owns(i, j)) continue;
+      slot_pair[s] = static_cast<std::uint32_t>(p);
+      pair_other[p] = j;
+      const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
+      if (const ContactRecord* rec = history.find(std::min(id_i, id_j), std::max(id_i, id_j))) {
+        ux[p] = rec->ux;
+        uy[p] = rec->uy;
+        uz[p] = rec->uz;
+        begin_step[p] = rec->begin_step;
+        begin_height[p] = rec->begin_height;
+      }
+      ++p;
+    }
+  }
+  // The other slots take the pair from the owner's slot that names them.
+#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
+  for (std::size_t i = 0; i < n; ++i) {
+    for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
+      const std::uint32_t j = neighbour[s];
+      if (owns(i, j)) continue;
+      const auto first = neighbour.begin() + static_cast<std::ptrdiff_t>(offset[j]);
+      const auto last = neighbour.begin() + static_cast<std::ptrdiff_t>(offset[j + 1]);
+      const auto it = std::lower_bound(first, last, grains.id[i],
+                                       [&](std::uint32_t k, std::int64_t id) { return grains.id[k] < id; });
+      slot_pair[s] = slot_pair[static_cast<std::size_t>(it - neighbour.begin())];
     }
   }
   ++builds_;
 }
 
+void PairForces::resize(std::size_t pairs) {
+  state.assign(pairs, 0);
+  for (std::vector<double>* v : {&f_spring, &f_damp, &f_cohesion, &nx, &ny, &nz, &ftx, &fty, &ftz}) v->resize(pairs);
+  dx.clear();  // allocated by the first virial evaluation
+  dy.clear();
+  dz.clear();
+}
+
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
   std::vector<ContactRecord> records;
-  const std::size_t n = offset.empty() ? 0 : offset.size() - 1;
+  const std::size_t n = pair_offset.empty() ? 0 : pair_offset.size() - 1;
   for (std::size_t i = 0; i < n; ++i) {
-    for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
-      if (begin_step[s] < 0) continue;
-      const std::uint32_t j = neighbour[s];
-      // Both copies of a mobile pair are identical; keep the one held by the smaller id.
-      if (!grains.frozen[j] && grains.id[j] < grains.id[i]) continue;
+    for (std::size_t p = pair_offset[i]; p < pair_offset[i + 1]; ++p) {
+      if (begin_step[p] < 0) continue;
+      const std::uint32_t j = pair_other[p];
       ContactRecord r;
       r.id_a = std::min(grains.id[i], grains.id[j]);
       r.id_b = std::max(grains.id[i], grains.id[j]);
-      r.ux = ux[s];
-      r.uy = uy[s];
-      r.uz = uz[s];
-      r.begin_step = begin_step[s];
-      r.begin_height = begin_height[s];
+      r.ux = ux[p];
+      r.uy = uy[p];
+      r.uz = uz[p];
+      r.begin_step = begin_step[p];
+      r.begin_height = begin_height[p];
       records.push_back(r);
     }
   }

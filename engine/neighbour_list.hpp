@@ -1,9 +1,14 @@
 #pragma once
-// Cell list plus Verlet list with a skin. The list is full (each mobile grain
-// lists all its neighbours, mobile and frozen; frozen grains list nothing),
-// sorted by neighbour id, so that a grain's force is summed in an order that
-// depends neither on storage order nor on the thread count. Each slot carries
-// the tangential history of its contact.
+// Cell list plus Verlet list with a skin, in two views:
+//  - pairs, each once: the pairs "owned" by grain i (those whose partner has
+//    a larger id, or is frozen) are pair_offset[i] .. pair_offset[i+1], in
+//    partner-id order. Each pair carries the tangential history of its
+//    contact and is evaluated once per step (force_loop's pair pass).
+//  - slots, the full list for the gather: every mobile grain lists all its
+//    neighbours, mobile and frozen (frozen grains list nothing), sorted by
+//    neighbour id, each slot naming its pair; a grain sums its pair forces
+//    in this order, which depends neither on storage order nor on the
+//    thread count.
 #include <cstdint>
 #include <vector>
 
@@ -26,15 +31,31 @@ struct CellGrid {
   int neighbour_cells(int cx, int cy, int cz, int out[27]) const;
 };
 
+// What the pair pass leaves for the gather, per pair, oriented a -> b
+// (a = the smaller id). Scratch: resized with the list, valid for one step.
+struct PairForces {
+  std::vector<std::uint8_t> state;  // 0 out of reach, 1 cohesion only, 2 touching
+  std::vector<double> f_spring, f_damp, f_cohesion;  // scalars along n
+  std::vector<double> nx, ny, nz;                    // unit normal, a from b
+  std::vector<double> ftx, fty, ftz;                 // tangential force on a
+  std::vector<double> dx, dy, dz;                    // r_ab, only for the virial
+  void resize(std::size_t pairs);
+};
+
 class NeighbourList {
  public:
-  // CSR: the slots of grain i are offset[i] .. offset[i+1].
+  // Full view: the slots of grain i are offset[i] .. offset[i+1].
   std::vector<std::size_t> offset;
-  std::vector<std::uint32_t> neighbour;
-  // Contact history per slot, oriented from the smaller id to the larger.
+  std::vector<std::uint32_t> neighbour;  // the neighbour's store index
+  std::vector<std::uint32_t> slot_pair;  // the pair of the slot
+  // Pair view: grain i owns pairs pair_offset[i] .. pair_offset[i+1].
+  std::vector<std::size_t> pair_offset;
+  std::vector<std::uint32_t> pair_other;  // the partner (not the owner)
+  // Contact history per pair, oriented from the smaller id to the larger.
   std::vector<double> ux, uy, uz;
   std::vector<std::int64_t> begin_step;  // -1: not in contact
   std::vector<double> begin_height;
+  PairForces forces;  // force_loop scratch
 
   // reach: largest separation beyond touching at which a pair interacts.
   void build(const GrainStore& grains, const Box& box, double reach, double skin,
@@ -47,6 +68,7 @@ class NeighbourList {
   std::int64_t builds() const { return builds_; }
   void set_builds(std::int64_t n) { builds_ = n; }
   std::size_t slot_count() const { return neighbour.size(); }
+  std::size_t pair_count() const { return pair_other.size(); }
 
  private:
   std::int64_t builds_ = 0;

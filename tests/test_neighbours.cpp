@@ -60,6 +60,22 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
       const PairSet got = listed(g, list);
       CHECK(got.size() == expected.size());
       CHECK(got == expected);
+      // Each pair once, owned by the smaller id or the mobile grain, named by both its slots.
+      std::size_t mobile_pairs = 0, frozen_pairs = 0;
+      for (std::size_t i = 0; i < g.size(); ++i)
+        for (std::size_t p = list.pair_offset[i]; p < list.pair_offset[i + 1]; ++p) {
+          const std::uint32_t j = list.pair_other[p];
+          CHECK((g.frozen[j] || g.id[i] < g.id[j]));
+          ++(g.frozen[j] ? frozen_pairs : mobile_pairs);
+        }
+      CHECK(2 * mobile_pairs + frozen_pairs == list.slot_count());
+      for (std::size_t i = 0; i < g.size(); ++i)
+        for (std::size_t s = list.offset[i]; s < list.offset[i + 1]; ++s) {
+          const std::size_t p = list.slot_pair[s];
+          const std::uint32_t j = list.neighbour[s];
+          const bool owner = g.frozen[j] || g.id[i] < g.id[j];
+          CHECK(list.pair_other[p] == (owner ? j : static_cast<std::uint32_t>(i)));
+        }
       // Frozen grains list nothing; each list is sorted by neighbour id.
       for (std::size_t i = 0; i < g.size(); ++i) {
         if (g.frozen[i]) CHECK(list.offset[i + 1] == list.offset[i]);
@@ -77,12 +93,12 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   list.build(g, box, 0.0, 0.1, ContactTable{});
   // Mark every listed pair as a contact with a history derived from the ids.
   for (std::size_t i = 0; i < g.size(); ++i)
-    for (std::size_t s = list.offset[i]; s < list.offset[i + 1]; ++s) {
-      const auto a = std::min(g.id[i], g.id[list.neighbour[s]]), b = std::max(g.id[i], g.id[list.neighbour[s]]);
-      list.ux[s] = static_cast<double>(a);
-      list.uy[s] = static_cast<double>(b);
-      list.uz[s] = 0.5;
-      list.begin_step[s] = a + b;
+    for (std::size_t p = list.pair_offset[i]; p < list.pair_offset[i + 1]; ++p) {
+      const auto a = std::min(g.id[i], g.id[list.pair_other[p]]), b = std::max(g.id[i], g.id[list.pair_other[p]]);
+      list.ux[p] = static_cast<double>(a);
+      list.uy[p] = static_cast<double>(b);
+      list.uz[p] = 0.5;
+      list.begin_step[p] = a + b;
     }
   const ContactTable history = list.extract_history(g);
   std::vector<std::size_t> order(g.size());
@@ -94,10 +110,12 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   for (std::size_t i = 0; i < g.size(); ++i)
     for (std::size_t s = rebuilt.offset[i]; s < rebuilt.offset[i + 1]; ++s) {
       const auto a = std::min(g.id[i], g.id[rebuilt.neighbour[s]]), b = std::max(g.id[i], g.id[rebuilt.neighbour[s]]);
-      CHECK(rebuilt.ux[s] == static_cast<double>(a));
-      CHECK(rebuilt.uy[s] == static_cast<double>(b));
-      CHECK(rebuilt.begin_step[s] == a + b);
+      const std::size_t p = rebuilt.slot_pair[s];  // both slots of a pair name the same pair
+      CHECK(rebuilt.ux[p] == static_cast<double>(a));
+      CHECK(rebuilt.uy[p] == static_cast<double>(b));
+      CHECK(rebuilt.begin_step[p] == a + b);
       ++carried;
     }
   CHECK(carried == list.slot_count());
+  CHECK(rebuilt.pair_count() == list.pair_count());
 }
