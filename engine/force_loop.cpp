@@ -2,6 +2,7 @@
 #include "engine/parallel.hpp"
 
 #include <cmath>
+#include <type_traits>
 
 #include "engine/laws/gaussian_cohesion.hpp"
 #include "engine/laws/normal_hooke.hpp"
@@ -47,6 +48,7 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   (void)cohesive_contacts;  // unused without cohesion
   const double dt = req.dt;
   const bool setup = !req.advance_history;
+  const bool advance = req.advance_history;
   const std::size_t n = g.size();
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
   scratch.partial.assign(blocks, EnergyTally{});
@@ -83,7 +85,9 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   double* __restrict pty_ = g.ty.data();
   double* __restrict ptz_ = g.tz.data();
   const std::size_t* __restrict poff = list.pair_offset.data();
-  const std::uint32_t* __restrict other = list.pair_other.data();
+  const std::uint32_t* __restrict pa = list.pair_a.data();
+  const std::uint32_t* __restrict pb = list.pair_b.data();
+  const double* __restrict pmeff = list.pair_meff.data();
   double* __restrict hux = list.ux.data();
   double* __restrict huy = list.uy.data();
   double* __restrict huz = list.uz.data();
@@ -91,7 +95,6 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   double* __restrict hheight = list.begin_height.data();
   const std::size_t* __restrict soff = list.offset.data();
   const std::uint32_t* __restrict spair = list.slot_pair.data();
-  const std::uint32_t* __restrict nbr = list.neighbour.data();
   std::uint8_t* __restrict st = pf.state.data();
   double* __restrict fsp = pf.f_spring.data();
   double* __restrict fdp = pf.f_damp.data();
@@ -99,6 +102,7 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   double* __restrict pnx = pf.nx.data();
   double* __restrict pny = pf.ny.data();
   double* __restrict pnz = pf.nz.data();
+  double* __restrict povl = pf.overlap.data();
   double* __restrict pftx = pf.ftx.data();
   double* __restrict pfty = pf.fty.data();
   double* __restrict pftz = pf.ftz.data();
@@ -110,115 +114,115 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   {
 #pragma omp for schedule(dynamic, 1)
     for (std::size_t b = 0; b < blocks; ++b) {
+      const std::size_t p0 = poff[b * kBlock], p1 = poff[std::min(n, (b + 1) * kBlock)];
+      // 1a. Geometry of every pair of the block, branch-free (vectorised).
+#pragma omp simd
+      for (std::size_t p = p0; p < p1; ++p) {
+        const std::uint32_t a = pa[p], bb = pb[p];
+        const double dx = box.image_near_x(px[a] - px[bb]);
+        const double dy = box.image_near_y(py[a] - py[bb]);
+        const double dz = pz[a] - pz[bb];
+        const double rsq = dx * dx + dy * dy + dz * dz;
+        const double radsum = prad[a] + prad[bb];
+        const double interact = radsum + reach;
+        const double r = std::sqrt(rsq);
+        const double rinv = 1.0 / r;
+        pnx[p] = dx * rinv;
+        pny[p] = dy * rinv;
+        pnz[p] = dz * rinv;
+        const double overlap = radsum - r;
+        povl[p] = overlap;
+        st[p] = rsq >= interact * interact ? 0 : (overlap > 0.0 ? 2 : 1);
+        if constexpr (kVirial) {
+          pdx[p] = dx;
+          pdy[p] = dy;
+          pdz[p] = dz;
+        }
+      }
+      // 1b. Cohesion (scalar: exp does not vectorise bit for bit).
+      if constexpr (Cohesion::enabled) {
+        for (std::size_t p = p0; p < p1; ++p)
+          fcp[p] = st[p] != 0 && cohesion.in_range(povl[p]) ? cohesion.force(povl[p]) : 0.0;
+      }
+      // 1c. Normal and tangential forces and the history of every pair,
+      //     branch-free (vectorised); pairs that do not touch get u = 0.
+      auto forces_and_history = [&](auto kAdvance) {
+  #pragma omp simd
+        for (std::size_t p = p0; p < p1; ++p) {
+          const std::uint32_t a = pa[p], bb = pb[p];
+          const double nx = pnx[p], ny = pny[p], nz = pnz[p];
+          const double overlap = povl[p];
+          const double meff = pmeff[p];
+          const double vx = pvx[a] - pvx[bb];
+          const double vy = pvy[a] - pvy[bb];
+          const double vz = pvz[a] - pvz[bb];
+          const double vn = vx * nx + vy * ny + vz * nz;
+          const double f_spring = normal.spring(overlap);
+          const double f_damp = normal.damping(meff, vn);
+          const double f_coh = Cohesion::enabled ? fcp[p] : 0.0;
+          // R_a w_a + R_b w_b in the a, b order.
+          const double ra = prad[a], rb = prad[bb];
+          const double sx = ra * pwx[a] + rb * pwx[bb], sy = ra * pwy[a] + rb * pwy[bb],
+                       sz = ra * pwz[a] + rb * pwz[bb];
+          const double vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
+                       vt2 = vz - vn * nz - (sx * ny - sy * nx);
+          double u0 = hux[p], u1 = huy[p], u2 = huz[p];
+          double ft0, ft1, ft2;
+          tangential.template apply_branch_free<decltype(kAdvance)::value>(nx, ny, nz, vt0, vt1, vt2, meff,
+                                                                          f_spring + f_damp + f_coh, dt, u0, u1, u2,
+                                                                          ft0, ft1, ft2);
+          const bool touching = overlap > 0.0;  // = (state == 2): out of reach means overlap <= -reach
+          hux[p] = touching ? u0 : 0.0;
+          huy[p] = touching ? u1 : 0.0;
+          huz[p] = touching ? u2 : 0.0;
+          fsp[p] = f_spring;
+          fdp[p] = f_damp;
+          pftx[p] = ft0;
+          pfty[p] = ft1;
+          pftz[p] = ft2;
+        }
+      };
+      if (advance) forces_and_history(std::true_type{});
+      else forces_and_history(std::false_type{});
+      // 1d. Contact begin and end (rare), measurements, in pair order.
       EnergyTally t;
       std::vector<ContactEnd>* ended = req.ended ? &scratch.ended[b] : nullptr;
-      const std::size_t end = std::min(n, (b + 1) * kBlock);
-      for (std::size_t i = b * kBlock; i < end; ++i) {
-        const double xi = px[i], yi = py[i], zi = pz[i];
-        const double ri = prad[i], mi = pmass[i];
-        const std::int64_t idi = pid[i];
-        for (std::size_t p = poff[i]; p < poff[i + 1]; ++p) {
-          const std::uint32_t j = other[p];
-          const bool i_is_a = idi < pid[j];
-          const double sign = i_is_a ? 1.0 : -1.0;
-          // Pair vectors in the orientation a -> b (a = smaller id).
-          const double dx = box.image_near_x(sign * (xi - px[j]));
-          const double dy = box.image_near_y(sign * (yi - py[j]));
-          const double dz = sign * (zi - pz[j]);
-          const double rsq = dx * dx + dy * dy + dz * dz;
-          const double rj = prad[j];
-          const double radsum = ri + rj;
-          const double interact = radsum + reach;
-          if (rsq >= interact * interact) {
-            st[p] = 0;
-            if (hbegin[p] >= 0) {
-              if (ended) {
-                const double zb = i_is_a ? pz[j] : zi, rb = i_is_a ? rj : ri;
-                const double r = std::sqrt(rsq);
-                ended->push_back({std::min(idi, pid[j]), std::max(idi, pid[j]), hbegin[p], req.step,
-                                  hheight[p], zb + (rb - 0.5 * (radsum - r)) * dz / r});
-              }
-              hux[p] = huy[p] = huz[p] = 0.0;
-              hbegin[p] = -1;
-            }
-            continue;
-          }
-          const double r = std::sqrt(rsq);
-          const double rinv = 1.0 / r;
-          const double nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
-          const double overlap = radsum - r;
-          const bool touching = overlap > 0.0;
-          const double zb = i_is_a ? pz[j] : zi;
-          const double contact_height = zb + (i_is_a ? rj : ri) * nz - 0.5 * overlap * nz;
-          pnx[p] = nx;
-          pny[p] = ny;
-          pnz[p] = nz;
-          if constexpr (kVirial) {
-            pdx[p] = dx;
-            pdy[p] = dy;
-            pdz[p] = dz;
-          }
-
-          double f_coh = 0.0;
-          if constexpr (Cohesion::enabled) {
-            if (cohesion.in_range(overlap)) f_coh = cohesion.force(overlap);
-            if (kMeasure && cohesion.in_range(overlap)) t.energy_cohesion += cohesion.energy(overlap);
-          }
-          fcp[p] = f_coh;
-          // In contact for the log: overlapping, or inside the well when the
-          // scene counts cohesive contacts (u stays zero until they touch).
-          bool engaged = touching;
-          if constexpr (Cohesion::enabled) engaged = touching || (cohesive_contacts && cohesion.in_range(overlap));
-          if (engaged && hbegin[p] < 0) {
-            hbegin[p] = req.step;
-            hheight[p] = contact_height;
-          }
-          if (touching) {
-            st[p] = 2;
-            const double mj = pmass[j];
-            const double meff = pfrozen[j] ? mi : mi * mj / (mi + mj);
-            const double vx = sign * (pvx[i] - pvx[j]);
-            const double vy = sign * (pvy[i] - pvy[j]);
-            const double vz = sign * (pvz[i] - pvz[j]);
-            const double vn = vx * nx + vy * ny + vz * nz;
-            const double f_spring = normal.spring(overlap);
-            const double f_damp = normal.damping(meff, vn);
-            // R_a w_a + R_b w_b in the a, b order.
-            const std::size_t a = i_is_a ? i : j, bb = i_is_a ? j : i;
-            const double ra = prad[a], rb = prad[bb];
-            const double sx = ra * pwx[a] + rb * pwx[bb], sy = ra * pwy[a] + rb * pwy[bb],
-                         sz = ra * pwz[a] + rb * pwz[bb];
-            const double vtr[3] = {vx - vn * nx - (sy * nz - sz * ny), vy - vn * ny - (sz * nx - sx * nz),
-                                   vz - vn * nz - (sx * ny - sy * nx)};
-            const double normal_dir[3] = {nx, ny, nz};
-            double u[3] = {hux[p], huy[p], huz[p]};
-            double ft[3];
-            tangential.apply(normal_dir, vtr, meff, f_spring + f_damp + f_coh, dt, req.advance_history, u, ft);
-            hux[p] = u[0];
-            huy[p] = u[1];
-            huz[p] = u[2];
-            fsp[p] = f_spring;
-            fdp[p] = f_damp;
-            pftx[p] = ft[0];
-            pfty[p] = ft[1];
-            pftz[p] = ft[2];
-            if (overlap > t.max_overlap) t.max_overlap = overlap;
-            if constexpr (kMeasure) {
-              ++t.contacts;
-              t.energy_normal_spring += normal.energy(overlap);
-              t.energy_tangential_spring += tangential.energy(u);
-            }
+      for (std::size_t p = p0; p < p1; ++p) {
+        const std::uint8_t state = st[p];
+        const double overlap = povl[p];
+        bool engaged = state == 2;
+        if constexpr (Cohesion::enabled)
+          engaged = engaged || (cohesive_contacts && state == 1 && cohesion.in_range(overlap));
+        if (engaged != (hbegin[p] >= 0)) {
+          const std::uint32_t a = pa[p], bb = pb[p];
+          double height;
+          if (state == 0) {
+            const double dx = box.image_near_x(px[a] - px[bb]);
+            const double dy = box.image_near_y(py[a] - py[bb]);
+            const double dz = pz[a] - pz[bb];
+            const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
+            const double radsum = prad[a] + prad[bb];
+            height = pz[bb] + (prad[bb] - 0.5 * (radsum - r)) * dz / r;
           } else {
-            st[p] = 1;
-            if (hbegin[p] >= 0) {
-              hux[p] = huy[p] = huz[p] = 0.0;  // the tangential spring lives while they touch
-              if (!engaged) {
-                if (ended)
-                  ended->push_back({std::min(idi, pid[j]), std::max(idi, pid[j]), hbegin[p], req.step,
-                                    hheight[p], contact_height});
-                hbegin[p] = -1;
-              }
-            }
+            height = pz[bb] + prad[bb] * pnz[p] - 0.5 * overlap * pnz[p];
+          }
+          if (engaged) {
+            hbegin[p] = req.step;
+            hheight[p] = height;
+          } else {
+            if (ended) ended->push_back({pid[a], pid[bb], hbegin[p], req.step, hheight[p], height});
+            hbegin[p] = -1;
+          }
+        }
+        if constexpr (Cohesion::enabled)
+          if (kMeasure && state != 0 && cohesion.in_range(overlap)) t.energy_cohesion += cohesion.energy(overlap);
+        if (state == 2) {
+          if (overlap > t.max_overlap) t.max_overlap = overlap;
+          if constexpr (kMeasure) {
+            ++t.contacts;
+            t.energy_normal_spring += normal.energy(overlap);
+            const double u[3] = {hux[p], huy[p], huz[p]};
+            t.energy_tangential_spring += tangential.energy(u);
           }
         }
       }
@@ -239,14 +243,14 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
         const double vxi = pvx[i], vyi = pvy[i], vzi = pvz[i];
         const double wxi = pwx[i], wyi = pwy[i], wzi = pwz[i];
         const double ri = prad[i], mi = pmass[i];
-        const std::int64_t idi = pid[i];
         double spring[3] = {0, 0, 0}, damping[3] = {0, 0, 0}, cohesive[3] = {0, 0, 0};
         double friction[3] = {0, 0, 0}, torque[3] = {0, 0, 0};
         for (std::size_t s = soff[i]; s < soff[i + 1]; ++s) {
-          const std::uint32_t p = spair[s];
+          const std::uint32_t slot = spair[s];
+          const std::uint32_t p = slot & ~NeighbourList::kSlotIsB;
           const std::uint8_t state = st[p];
           if (state == 0) continue;
-          const double sign = idi < pid[nbr[s]] ? 1.0 : -1.0;
+          const double sign = (slot & NeighbourList::kSlotIsB) ? -1.0 : 1.0;
           const double nx = pnx[p], ny = pny[p], nz = pnz[p];
           const double f_coh = fcp[p];
           if constexpr (Cohesion::enabled) {

@@ -129,6 +129,9 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   std::partial_sum(pair_offset.begin(), pair_offset.end(), pair_offset.begin());
   const std::size_t pairs = pair_offset[n];
   pair_other.resize(pairs);
+  pair_a.resize(pairs);
+  pair_b.resize(pairs);
+  pair_meff.resize(pairs);
   ux.assign(pairs, 0.0);
   uy.assign(pairs, 0.0);
   uz.assign(pairs, 0.0);
@@ -143,9 +146,13 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
     for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
       const std::uint32_t j = neighbour[s];
       if (!owns(i, j)) continue;
-      slot_pair[s] = static_cast<std::uint32_t>(p);
-      pair_other[p] = j;
       const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
+      slot_pair[s] = static_cast<std::uint32_t>(p) | (id_i < id_j ? 0u : kSlotIsB);
+      pair_other[p] = j;
+      pair_a[p] = id_i < id_j ? static_cast<std::uint32_t>(i) : j;
+      pair_b[p] = id_i < id_j ? j : static_cast<std::uint32_t>(i);
+      const double mi = grains.mass[i], mj = grains.mass[j];
+      pair_meff[p] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
       if (const ContactRecord* rec = history.find(std::min(id_i, id_j), std::max(id_i, id_j))) {
         ux[p] = rec->ux;
         uy[p] = rec->uy;
@@ -166,7 +173,8 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
       const auto last = neighbour.begin() + static_cast<std::ptrdiff_t>(offset[j + 1]);
       const auto it = std::lower_bound(first, last, grains.id[i],
                                        [&](std::uint32_t k, std::int64_t id) { return grains.id[k] < id; });
-      slot_pair[s] = slot_pair[static_cast<std::size_t>(it - neighbour.begin())];
+      // Not the owner: the larger id of a mobile pair, so b.
+      slot_pair[s] = (slot_pair[static_cast<std::size_t>(it - neighbour.begin())] & ~kSlotIsB) | kSlotIsB;
     }
   }
   ++builds_;
@@ -174,7 +182,8 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
 
 void PairForces::resize(std::size_t pairs) {
   state.assign(pairs, 0);
-  for (std::vector<double>* v : {&f_spring, &f_damp, &f_cohesion, &nx, &ny, &nz, &ftx, &fty, &ftz}) v->resize(pairs);
+  for (std::vector<double>* v : {&f_spring, &f_damp, &f_cohesion, &nx, &ny, &nz, &ftx, &fty, &ftz, &overlap})
+    v->assign(pairs, 0.0);
   dx.clear();  // allocated by the first virial evaluation
   dy.clear();
   dz.clear();

@@ -38,6 +38,7 @@ struct PairForces {
   std::vector<double> f_spring, f_damp, f_cohesion;  // scalars along n
   std::vector<double> nx, ny, nz;                    // unit normal, a from b
   std::vector<double> ftx, fty, ftz;                 // tangential force on a
+  std::vector<double> overlap;                       // radsum - |r_ab| (in reach)
   std::vector<double> dx, dy, dz;                    // r_ab, only for the virial
   void resize(std::size_t pairs);
 };
@@ -47,10 +48,13 @@ class NeighbourList {
   // Full view: the slots of grain i are offset[i] .. offset[i+1].
   std::vector<std::size_t> offset;
   std::vector<std::uint32_t> neighbour;  // the neighbour's store index
-  std::vector<std::uint32_t> slot_pair;  // the pair of the slot
+  std::vector<std::uint32_t> slot_pair;  // the pair of the slot, kSlotIsB set where the grain is b
+  static constexpr std::uint32_t kSlotIsB = 1u << 31;
   // Pair view: grain i owns pairs pair_offset[i] .. pair_offset[i+1].
   std::vector<std::size_t> pair_offset;
   std::vector<std::uint32_t> pair_other;  // the partner (not the owner)
+  std::vector<std::uint32_t> pair_a, pair_b;  // the two grains, a the smaller id
+  std::vector<double> pair_meff;              // effective mass (the mobile grain's if one is frozen)
   // Contact history per pair, oriented from the smaller id to the larger.
   std::vector<double> ux, uy, uz;
   std::vector<std::int64_t> begin_step;  // -1: not in contact
@@ -69,6 +73,7 @@ class NeighbourList {
   void set_builds(std::int64_t n) { builds_ = n; }
   std::size_t slot_count() const { return neighbour.size(); }
   std::size_t pair_count() const { return pair_other.size(); }
+  std::size_t pair_of_slot(std::size_t s) const { return slot_pair[s] & ~kSlotIsB; }
 
  private:
   std::int64_t builds_ = 0;

@@ -71,10 +71,13 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
       CHECK(2 * mobile_pairs + frozen_pairs == list.slot_count());
       for (std::size_t i = 0; i < g.size(); ++i)
         for (std::size_t s = list.offset[i]; s < list.offset[i + 1]; ++s) {
-          const std::size_t p = list.slot_pair[s];
+          const std::size_t p = list.pair_of_slot(s);
           const std::uint32_t j = list.neighbour[s];
           const bool owner = g.frozen[j] || g.id[i] < g.id[j];
           CHECK(list.pair_other[p] == (owner ? j : static_cast<std::uint32_t>(i)));
+          // a is the smaller id; the slot says which side the grain is on.
+          CHECK(g.id[list.pair_a[p]] < g.id[list.pair_b[p]]);
+          CHECK(((list.slot_pair[s] & NeighbourList::kSlotIsB) != 0) == (g.id[i] > g.id[j]));
         }
       // Frozen grains list nothing; each list is sorted by neighbour id.
       for (std::size_t i = 0; i < g.size(); ++i) {
@@ -110,7 +113,7 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   for (std::size_t i = 0; i < g.size(); ++i)
     for (std::size_t s = rebuilt.offset[i]; s < rebuilt.offset[i + 1]; ++s) {
       const auto a = std::min(g.id[i], g.id[rebuilt.neighbour[s]]), b = std::max(g.id[i], g.id[rebuilt.neighbour[s]]);
-      const std::size_t p = rebuilt.slot_pair[s];  // both slots of a pair name the same pair
+      const std::size_t p = rebuilt.pair_of_slot(s);  // both slots of a pair name the same pair
       CHECK(rebuilt.ux[p] == static_cast<double>(a));
       CHECK(rebuilt.uy[p] == static_cast<double>(b));
       CHECK(rebuilt.begin_step[p] == a + b);
