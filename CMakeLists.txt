@@ -22,6 +22,8 @@ add_compile_options(-fno-math-errno)
 if(PLUGFLOW_NATIVE)
   # Full-width AVX-512 where the CPU has it (measured: the pair loops ~8% faster).
   add_compile_options(-mprefer-vector-width=512)
+  # GCC 12 warns falsely inside its own AVX-512 headers (GCC bug 105593).
+  add_compile_options(-Wno-maybe-uninitialized)
 endif()
 if(PLUGFLOW_NATIVE)
   add_compile_options(-march=native)

@@ -2,6 +2,7 @@
 #include "engine/parallel.hpp"
 
 #include <algorithm>
+#include <cstdint>
 #include <vector>
 
 namespace plugflow {
@@ -11,42 +12,82 @@ constexpr double kInertiaFactor = 0.4;  // solid sphere
 constexpr std::size_t kBlock = 4096;
 }
 
-void kick_and_drift(GrainStore& g, double dt) {
-  const double half_dt = 0.5 * dt;
-  const std::size_t n = g.size();
-#pragma omp parallel for schedule(static) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    if (g.frozen[i]) continue;
-    const double kick_m = half_dt / g.mass[i];
-    g.vx[i] += kick_m * g.fx[i];
-    g.vy[i] += kick_m * g.fy[i];
-    g.vz[i] += kick_m * g.fz[i];
-    g.x[i] += dt * g.vx[i];
-    g.y[i] += dt * g.vy[i];
-    g.z[i] += dt * g.vz[i];
-    const double kick_i = half_dt / kInertiaFactor / (g.radius[i] * g.radius[i] * g.mass[i]);
-    g.wx[i] += kick_i * g.tx[i];
-    g.wy[i] += kick_i * g.ty[i];
-    g.wz[i] += kick_i * g.tz[i];
-  }
-}
+namespace {
+// Raw views for the update loops: restrict lets them vectorise (every array
+// is a double, so without it each store could alias every load).
+struct Motion {
+  double* __restrict x;
+  double* __restrict y;
+  double* __restrict z;
+  double* __restrict vx;
+  double* __restrict vy;
+  double* __restrict vz;
+  double* __restrict wx;
+  double* __restrict wy;
+  double* __restrict wz;
+  const double* __restrict fx;
+  const double* __restrict fy;
+  const double* __restrict fz;
+  const double* __restrict tx;
+  const double* __restrict ty;
+  const double* __restrict tz;
+  const double* __restrict mass;
+  const double* __restrict radius;
+  const std::uint8_t* __restrict frozen;
+  explicit Motion(GrainStore& g)
+      : x(g.x.data()), y(g.y.data()), z(g.z.data()), vx(g.vx.data()), vy(g.vy.data()), vz(g.vz.data()),
+        wx(g.wx.data()), wy(g.wy.data()), wz(g.wz.data()), fx(g.fx.data()), fy(g.fy.data()), fz(g.fz.data()),
+        tx(g.tx.data()), ty(g.ty.data()), tz(g.tz.data()), mass(g.mass.data()), radius(g.radius.data()),
+        frozen(g.frozen.data()) {}
+};
 
-void kick(GrainStore& g, double dt) {
+// Half a kick of velocity and spin; with kDrift also the drift.
+template <bool kDrift>
+void update(GrainStore& g, double dt) {
   const double half_dt = 0.5 * dt;
   const std::size_t n = g.size();
-#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+  const Motion m(g);
+  double* __restrict x = m.x;
+  double* __restrict y = m.y;
+  double* __restrict z = m.z;
+  double* __restrict vx = m.vx;
+  double* __restrict vy = m.vy;
+  double* __restrict vz = m.vz;
+  double* __restrict wx = m.wx;
+  double* __restrict wy = m.wy;
+  double* __restrict wz = m.wz;
+  const double* __restrict fx = m.fx;
+  const double* __restrict fy = m.fy;
+  const double* __restrict fz = m.fz;
+  const double* __restrict tx = m.tx;
+  const double* __restrict ty = m.ty;
+  const double* __restrict tz = m.tz;
+  const double* __restrict mass = m.mass;
+  const double* __restrict radius = m.radius;
+  const std::uint8_t* __restrict frozen = m.frozen;
+#pragma omp parallel for simd schedule(static) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
-    if (g.frozen[i]) continue;
-    const double kick_m = half_dt / g.mass[i];
-    g.vx[i] += kick_m * g.fx[i];
-    g.vy[i] += kick_m * g.fy[i];
-    g.vz[i] += kick_m * g.fz[i];
-    const double kick_i = half_dt / kInertiaFactor / (g.radius[i] * g.radius[i] * g.mass[i]);
-    g.wx[i] += kick_i * g.tx[i];
-    g.wy[i] += kick_i * g.ty[i];
-    g.wz[i] += kick_i * g.tz[i];
+    if (frozen[i]) continue;
+    const double kick_m = half_dt / mass[i];
+    vx[i] += kick_m * fx[i];
+    vy[i] += kick_m * fy[i];
+    vz[i] += kick_m * fz[i];
+    if constexpr (kDrift) {
+      x[i] += dt * vx[i];
+      y[i] += dt * vy[i];
+      z[i] += dt * vz[i];
+    }
+    const double kick_i = half_dt / kInertiaFactor / (radius[i] * radius[i] * mass[i]);
+    wx[i] += kick_i * tx[i];
+    wy[i] += kick_i * ty[i];
+    wz[i] += kick_i * tz[i];
   }
 }
+}  // namespace
+
+void kick_and_drift(GrainStore& g, double dt) { update<true>(g, dt); }
+
+void kick(GrainStore& g, double dt) { update<false>(g, dt); }
 
 KineticEnergy kinetic_energy(const GrainStore& g) {
   // Block sums in a fixed order: the result does not depend on the thread count.
