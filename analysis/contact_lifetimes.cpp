@@ -29,6 +29,19 @@ std::size_t bin_index(double lifetime, double bin) {
   return q <= 0.0 ? 0 : static_cast<std::size_t>(std::ceil(q)) - 1;
 }
 
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// std (n - 1) / sqrt(n) of the block values; NaN for fewer than 2.
+double block_error(const std::vector<double>& v) {
+  if (v.size() < 2) return kNaN;
+  double m = 0;
+  for (double x : v) m += x;
+  m /= static_cast<double>(v.size());
+  double ss = 0;
+  for (double x : v) ss += (x - m) * (x - m);
+  return std::sqrt(ss / static_cast<double>(v.size() - 1)) / std::sqrt(static_cast<double>(v.size()));
+}
+
 }  // namespace
 
 void LifetimeOptions::validate() const {
@@ -40,6 +53,7 @@ void LifetimeOptions::validate() const {
   if (censoring != "end" && censoring != "begin" && censoring != "inside")
     throw InputError("--censoring must be end, begin or inside, got \"" + censoring + "\"");
   if (!(long_lived > 0.0)) throw InputError("--long-lived must be positive, got " + fmt(long_lived));
+  if (blocks < 2) throw InputError("--blocks must be at least 2, got " + std::to_string(blocks));
 }
 
 std::string LifetimeOptions::describe() const {
@@ -59,7 +73,10 @@ std::string LifetimeOptions::describe() const {
   else
     s << "censoring inside: contacts that begin and end inside the window; lifetimes near the window length are "
          "undercounted by (W - L) / W";
-  s << "; bins (k bin, (k+1) bin] of " << fmt(bin) << " tau; pdf = count / (counted * bin)";
+  s << "; bins (k bin, (k+1) bin] of " << fmt(bin) << " tau; pdf = count / (counted * bin); errors of mean "
+       "lifetime and long-lived fraction: std over "
+    << blocks << " equal sub-windows (by " << (censoring == "end" ? "end" : "begin")
+    << " time) / sqrt(" << blocks << ")";
   return s.str();
 }
 
@@ -70,6 +87,8 @@ LifetimeSample sample_lifetimes(const std::string& path, double t_log, const Lif
   LifetimeSample out;
   out.path = path;
   out.t_log = t_log;
+  out.from = o.from;
+  out.to = o.to;
   out.complete_below = o.censoring == "begin" ? t_log - o.to : std::numeric_limits<double>::infinity();
   bool first = true;
   read_contact_log_chunks(path, kChunkRows, [&](const ContactLogRows& c) {
@@ -102,6 +121,7 @@ LifetimeSample sample_lifetimes(const std::string& path, double t_log, const Lif
                                                    : t_begin >= o.from && t_end <= o.to;
       if (!window) continue;
       out.lifetimes.push_back(static_cast<double>(c.end_step[r] - c.begin_step[r]) * c.dt);
+      out.times.push_back(o.censoring == "end" ? t_end : t_begin);
     }
   });
   return out;
@@ -142,8 +162,32 @@ LifetimeHistogram histogram(const std::vector<LifetimeSample>& samples, const Li
     const double n = static_cast<double>(col.counted);
     col.mean = col.counted > 0 ? sum / n : std::numeric_limits<double>::quiet_NaN();
     col.long_fraction = col.counted > 0 ? static_cast<double>(longer) / n : std::numeric_limits<double>::quiet_NaN();
-    col.long_fraction_err =
+    col.long_fraction_err_binomial =
         col.counted > 0 ? std::sqrt(col.long_fraction * (1.0 - col.long_fraction) / n) : col.long_fraction;
+    // Block errors: sub-windows of the window by the censoring rule's time.
+    const int nb = o.blocks;
+    std::vector<double> bsum(nb, 0.0);
+    std::vector<std::int64_t> bn(nb, 0), blong(nb, 0);
+    const double span = s.to - s.from;
+    for (std::size_t i = 0; i < s.lifetimes.size(); ++i) {
+      const double t = i < s.times.size() ? s.times[i] : s.from;
+      int b = span > 0 ? static_cast<int>(std::floor((t - s.from) / span * nb)) : 0;
+      b = std::clamp(b, 0, nb - 1);  // t = to (end rule: (from, to]) goes to the last block
+      ++bn[b];
+      bsum[b] += s.lifetimes[i];
+      if (s.lifetimes[i] > o.long_lived) ++blong[b];
+    }
+    std::vector<double> fr, mn;
+    for (int b = 0; b < nb; ++b) {
+      const double f = bn[b] > 0 ? static_cast<double>(blong[b]) / static_cast<double>(bn[b]) : kNaN;
+      const double m = bn[b] > 0 ? bsum[b] / static_cast<double>(bn[b]) : kNaN;
+      col.block_long_fraction.push_back(f);
+      col.block_mean.push_back(m);
+      if (bn[b] > 0) fr.push_back(f), mn.push_back(m);
+    }
+    col.blocks = static_cast<int>(fr.size());
+    col.long_fraction_err = block_error(fr);
+    col.mean_err = block_error(mn);
     const double norm = col.counted > 0 ? 1.0 / (n * o.bin) : 0.0;
     for (std::size_t k = h.first_row; k < bins; ++k) {
       col.count.push_back(all[k]);

@@ -30,6 +30,15 @@
 //  but its count is reported and stays in the normalisation:
 //    pdf = count / (counted * bin),  pdf_err = sqrt(count) / (counted * bin)
 //  with `counted` every contact that passed band and window (Poisson error).
+//  Mean lifetime and long-lived fraction (lifetime > long_lived): their
+//  errors come from `blocks` (default 5) consecutive sub-windows of equal
+//  length, each contact in the sub-window of the time the censoring rule
+//  uses (its end time for `end`, its begin time for `begin` and `inside`):
+//    err = std(block values) / sqrt(number of blocks with contacts)
+//  (std with n - 1). Contacts are not independent (a jammed cluster keeps
+//  many contacts alive together), so the binomial error sqrt(f (1 - f) / n)
+//  is several times too small; it is kept as long_fraction_err_binomial.
+//  With fewer than 2 blocks holding contacts the block errors are NaN.
 #include <cstddef>
 #include <cstdint>
 #include <optional>
@@ -45,6 +54,7 @@ struct LifetimeOptions {
   std::string censoring = "end";       // end | begin | inside
   double bin = 0.01;                   // tau (> 0)
   double long_lived = 0.3;             // tau: threshold for the long-lived fraction (paper: ~0.3 tau)
+  int blocks = 5;                      // sub-windows for the errors of mean and long-lived fraction (>= 2)
   // InputError naming the option when a value is out of range (the window
   // is checked by sample_lifetimes).
   void validate() const;
@@ -61,6 +71,8 @@ struct LifetimeSample {
   std::int64_t rows = 0;               // contacts in the log
   std::int64_t in_band = 0;            // passed the band test
   std::vector<double> lifetimes;       // passed band and window
+  std::vector<double> times;           // for each of them the time the censoring rule used (end or begin), tau
+  double from = 0, to = 0;             // the window used, tau
   double t_log = 0;                    // time up to which the log is complete (given)
   double complete_below = 0;           // lifetimes below this are complete (inf unless censoring begin)
 };
@@ -79,8 +91,12 @@ struct LifetimeHistogram {
     std::vector<std::int64_t> count;
     std::vector<double> pdf, pdf_err;
     std::int64_t counted = 0, first_bin = 0, overflow = 0;
-    double mean = 0;                   // mean lifetime of the counted contacts, tau
-    double long_fraction = 0, long_fraction_err = 0;  // fraction with lifetime > long_lived (binomial error)
+    double mean = 0, mean_err = 0;     // mean lifetime of the counted contacts, tau (block error)
+    double long_fraction = 0;          // fraction with lifetime > long_lived
+    double long_fraction_err = 0;      // std of the block fractions / sqrt(blocks)
+    double long_fraction_err_binomial = 0;  // sqrt(f (1 - f) / counted), independent contacts
+    int blocks = 0;                    // blocks with contacts (those the errors use)
+    std::vector<double> block_long_fraction, block_mean;  // per block (NaN for an empty one)
   };
   std::vector<Column> columns;         // one per sample
 };

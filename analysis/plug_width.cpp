@@ -251,29 +251,49 @@ PlugWidth measure_plug(const ProfileTable& table, const PlugOptions& options) {
     out.w_phi = 0.0;
     out.w_phi_err = kNaN;
   }
-  out.h = out.surface - out.w_phi;
-
-  // Shear rate.
+  // Shear rate, signed: shear in the downhill flow is positive, so the
+  // negative values of the 5-slab slope that reaches into the empty slabs
+  // above the surface are not shear. Only slabs below the surface count.
   std::size_t below = 0;  // slabs with z < surface
   while (below < z.size() && z[below] < out.surface) ++below;
+  const auto gd = [&](std::size_t i) { return std::isfinite(gdot[i]) ? gdot[i] : 0.0; };
   double gmax = 0.0;
+  std::size_t imax = below;
   for (std::size_t i = 0; i < below; ++i)
-    if (std::isfinite(gdot[i])) gmax = std::max(gmax, std::abs(gdot[i]));
+    if (gd(i) > gmax) gmax = gd(i), imax = i;
   out.gdot_max = gmax;
+  out.z_gdot_max = imax < below ? z[imax] : kNaN;
   const double thr = options.shear_fraction * gmax;
-  out.z_shear = z.front();
-  for (std::size_t i = below; i-- > 0;) {
-    const double gi = std::isfinite(gdot[i]) ? std::abs(gdot[i]) : 0.0;
-    if (gmax > 0 && gi >= thr) {
-      out.z_shear = z[i];
-      if (i + 1 < below) {
-        const double gj = std::isfinite(gdot[i + 1]) ? std::abs(gdot[i + 1]) : 0.0;
-        if (gi > gj) out.z_shear = z[i] + (gi - thr) / (gi - gj) * (z[i + 1] - z[i]);
-      }
-      break;
+  out.shear_found = gmax > 0 && imax < below;
+  if (out.shear_found) {
+    // Top of the shearing region: from the maximum up, the slabs with
+    // gdot >= thr; z_shear interpolated to where gdot crosses thr above the
+    // last of them (the first slab, walking down from the surface, from
+    // which gdot stays >= thr down to its maximum).
+    std::size_t top_slab = imax;
+    while (top_slab + 1 < below && gd(top_slab + 1) >= thr) ++top_slab;
+    out.z_shear = z[top_slab];
+    if (top_slab + 1 < below) {
+      const double gi = gd(top_slab), gj = gd(top_slab + 1);
+      if (gi > gj) out.z_shear = z[top_slab] + (gi - thr) / (gi - gj) * (z[top_slab + 1] - z[top_slab]);
     }
+  } else {
+    out.z_shear = out.surface;  // no positive shear below the surface: nothing to measure
   }
-  out.w_shear = out.surface - out.z_shear;
+  out.w_shear = out.shear_found ? out.surface - out.z_shear : kNaN;
+
+  // Flowing layer: below the volume-fraction step if there is one, else
+  // below the top of the shearing region, else the whole slab.
+  if (out.step_found) {
+    out.h = out.surface - out.w_phi;
+    out.h_source = "phi";
+  } else if (out.shear_found) {
+    out.h = out.surface - out.w_shear;
+    out.h_source = "shear";
+  } else {
+    out.h = out.surface;
+    out.h_source = "surface";
+  }
   return out;
 }
 

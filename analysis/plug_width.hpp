@@ -12,12 +12,23 @@
 //   as the paper states its uncertainties, combined with the fit error of z0.
 //   When no step is found (fit not converged, z0 outside the fitted range or
 //   s wider than half of it, e.g. A = 0) step_found is false, w_phi = 0 and
-//   w_phi_err is NaN.
-// - From the shear rate: z_shear is the height above which |gdot| stays
-//   below shear_fraction times the largest |gdot| below the surface
-//   (interpolated between slabs); w_shear = surface - z_shear.
+//   w_phi_err is NaN, and h falls back to the shear rate (below).
+// - From the shear rate (signed: shear in the downhill flow is positive; the
+//   5-slab slope of the slabs next to the surface reaches into empty slabs
+//   and can come out negative, which is not shear): gdot_max is the largest
+//   gdot of the slabs below the surface (slabs above the surface height are
+//   left out). z_shear is the top of the shearing region: walking down from
+//   the surface, the first slab from which gdot stays >= shear_fraction *
+//   gdot_max down to the slab of the maximum, interpolated linearly to where
+//   gdot crosses the threshold between it and the slab above;
+//   w_shear = surface - z_shear. With no positive gdot below the surface
+//   shear_found is false and w_shear is NaN.
 // - Predicted: w = A (1 - 1/e) / (ell sin theta) from the run's scene.toml.
-// - h = surface - w_phi: the thickness of the flowing layer.
+// - h, the thickness of the flowing layer, and h_source saying which:
+//     "phi"     h = surface - w_phi    (a volume-fraction step was found)
+//     "shear"   h = surface - w_shear  (no step, e.g. A = 0 or a plug whose
+//                                       phi jump is within the noise)
+//     "surface" h = surface            (neither: no step and no shear)
 #include <functional>
 #include <limits>
 #include <string>
@@ -73,10 +84,12 @@ struct PlugWidth {
   int step_dof = 0;
   double w_phi = 0.0, w_phi_err = 0.0;
   // shear rate
-  double shear_fraction = 0.1, gdot_max = 0.0, z_shear = 0.0, w_shear = 0.0;
+  bool shear_found = false;  // some gdot > 0 below the surface
+  double shear_fraction = 0.1, gdot_max = 0.0, z_gdot_max = 0.0, z_shear = 0.0, w_shear = 0.0;
   // prediction and flowing layer
   double w_predicted = std::numeric_limits<double>::quiet_NaN();
-  double h = 0.0;  // surface - w_phi
+  double h = 0.0;                 // flowing-layer thickness, see h_source
+  std::string h_source = "phi";   // "phi" | "shear" | "surface" (header comment)
 };
 
 // Columns used: z, phi, gdot (required), phi_err (optional). w_predicted is

@@ -60,6 +60,10 @@ double omega_at(double z, double h, double c, double K, double B) {
   return B / (K * modified_bagnold_shear_rate(z, h, c, K, B));
 }
 
+// Weighted linear least squares of s = kappa gd^2 + beta gd (+ sigma_c) with
+// kappa, beta >= 0: the unconstrained fit if it is feasible, else the best of
+// the fits with kappa and/or beta held at 0 (for two bounded parameters the
+// four active sets are all there is, so this is the constrained optimum).
 LocalLawFit fit_local_law(const std::vector<double>& gd, const std::vector<double>& s, const std::vector<double>& err,
                           bool with_sigma_c) {
   LocalLawFit out;
@@ -69,48 +73,117 @@ LocalLawFit fit_local_law(const std::vector<double>& gd, const std::vector<doubl
   out.points = m;
   out.dof = m - n;
   out.kappa_err = out.beta_err = out.sigma_c_err = kNaN;
+  out.valid = false;
   if (m < n) {
     out.kappa = out.beta = out.sigma_c = kNaN;
+    out.invalid = "fewer points (" + std::to_string(m) + ") than parameters";
     return out;
   }
   bool weighted = false;
   for (double e : err) weighted = weighted || (e > 0 && std::isfinite(e));
-  Eigen::MatrixXd X(m, n);
-  Eigen::VectorXd y(m), w(m);
   std::vector<double> pos_w;
   for (int i = 0; i < m; ++i)
     if (err[i] > 0 && std::isfinite(err[i])) pos_w.push_back(1.0 / (err[i] * err[i]));
   std::sort(pos_w.begin(), pos_w.end());
   const double fill = pos_w.empty() ? 1.0 : pos_w[pos_w.size() / 2];
+  Eigen::VectorXd y(m), w(m);
   for (int i = 0; i < m; ++i) {
-    X(i, 0) = gd[i] * gd[i];
-    X(i, 1) = gd[i];
-    if (with_sigma_c) X(i, 2) = 1.0;
     y[i] = s[i];
     w[i] = weighted ? ((err[i] > 0 && std::isfinite(err[i])) ? 1.0 / (err[i] * err[i]) : fill) : 1.0;
   }
-  const Eigen::MatrixXd XtW = X.transpose() * w.asDiagonal();
-  const Eigen::MatrixXd A = XtW * X;
-  Eigen::FullPivLU<Eigen::MatrixXd> lu(A);
-  if (!lu.isInvertible()) {
+  // Candidate active sets: {kappa free, beta free}.
+  struct Candidate {
+    bool ok = false;
+    double chi2 = std::numeric_limits<double>::infinity();
+    std::array<double, 3> p{0, 0, 0}, e{kNaN, kNaN, kNaN};
+    bool kappa_free = true, beta_free = true;
+    int dof = 0;
+  };
+  Candidate best;
+  for (int set = 0; set < 4; ++set) {
+    Candidate c;
+    c.kappa_free = (set & 1) == 0;
+    c.beta_free = (set & 2) == 0;
+    std::vector<int> cols;  // 0 kappa, 1 beta, 2 sigma_c
+    if (c.kappa_free) cols.push_back(0);
+    if (c.beta_free) cols.push_back(1);
+    if (with_sigma_c) cols.push_back(2);
+    const int k = static_cast<int>(cols.size());
+    c.dof = m - k;
+    Eigen::VectorXd r = y;
+    Eigen::MatrixXd cov;
+    if (k > 0) {
+      Eigen::MatrixXd X(m, k);
+      for (int i = 0; i < m; ++i)
+        for (int j = 0; j < k; ++j) X(i, j) = cols[j] == 0 ? gd[i] * gd[i] : cols[j] == 1 ? gd[i] : 1.0;
+      const Eigen::MatrixXd XtW = X.transpose() * w.asDiagonal();
+      Eigen::FullPivLU<Eigen::MatrixXd> lu(XtW * X);
+      if (!lu.isInvertible()) continue;
+      const Eigen::VectorXd p = lu.solve(XtW * y);
+      r = y - X * p;
+      for (int j = 0; j < k; ++j) c.p[cols[j]] = p[j];
+      cov = lu.inverse();
+      const double chi2 = (r.array() * r.array() * w.array()).sum();
+      if (c.dof > 0)
+        for (int j = 0; j < k; ++j) c.e[cols[j]] = std::sqrt(std::max(cov(j, j) * chi2 / c.dof, 0.0));
+    }
+    if (c.p[0] < 0 || c.p[1] < 0) continue;  // infeasible
+    c.chi2 = (r.array() * r.array() * w.array()).sum();
+    c.ok = true;
+    if (!best.ok || c.chi2 < best.chi2) best = c;
+  }
+  if (!best.ok) {
     out.kappa = out.beta = out.sigma_c = kNaN;
+    out.invalid = "singular normal equations (all shear rates alike?)";
     return out;
   }
-  const Eigen::VectorXd p = lu.solve(XtW * y);
-  const Eigen::VectorXd r = y - X * p;
-  out.chi2 = (r.array() * r.array() * w.array()).sum();
-  out.kappa = p[0];
-  out.beta = p[1];
-  out.sigma_c = with_sigma_c ? p[2] : 0.0;
-  if (out.dof > 0) {
-    out.reduced_chi2 = out.chi2 / out.dof;
-    const Eigen::MatrixXd cov = lu.inverse() * out.reduced_chi2;
-    out.kappa_err = std::sqrt(std::max(cov(0, 0), 0.0));
-    out.beta_err = std::sqrt(std::max(cov(1, 1), 0.0));
-    if (with_sigma_c) out.sigma_c_err = std::sqrt(std::max(cov(2, 2), 0.0));
-  }
-  if (!with_sigma_c) out.sigma_c_err = 0.0;
+  out.kappa = best.p[0];
+  out.beta = best.p[1];
+  out.sigma_c = with_sigma_c ? best.p[2] : 0.0;
+  out.kappa_err = best.e[0];
+  out.beta_err = best.e[1];
+  out.sigma_c_err = with_sigma_c ? best.e[2] : 0.0;
+  out.kappa_at_bound = !best.kappa_free;
+  out.beta_at_bound = !best.beta_free;
+  out.chi2 = best.chi2;
+  out.dof = best.dof;
+  if (out.dof > 0) out.reduced_chi2 = out.chi2 / out.dof;
+  std::string why;
+  const auto add = [&](const std::string& w2) { why += (why.empty() ? "" : "; ") + w2; };
+  if (out.kappa_at_bound) add("kappa at its bound 0");
+  if (out.beta_at_bound) add("beta at its bound 0");
+  if (best.kappa_free && !(out.kappa_err <= std::abs(out.kappa))) add("relative error of kappa above 1");
+  if (best.beta_free && !(out.beta_err <= std::abs(out.beta))) add("relative error of beta above 1");
+  out.valid = why.empty();
+  out.invalid = why;
   return out;
+}
+
+// A fit of `names` is valid when it converged, has finite errors, no
+// parameter flagged positive sits at its bound 0 (p < 1e-6 err: the log
+// parameter ran off to -inf) and no relative error exceeds 1. Returns why not
+// ("" when valid).
+std::string fit_problems(const CurveFit& f, const std::vector<std::string>& names, const std::vector<bool>& positive,
+                         std::vector<bool>* at_bound = nullptr) {
+  std::string why;
+  const auto add = [&](const std::string& w) { why += (why.empty() ? "" : "; ") + w; };
+  if (!f.converged) add("did not converge (Eigen status " + std::to_string(f.status) + ")");
+  if (at_bound) at_bound->assign(names.size(), false);
+  for (std::size_t j = 0; j < names.size(); ++j) {
+    const double p = f.params[j], e = f.errors[j];
+    if (j < positive.size() && positive[j] && !(p > 1e-6 * e) && std::isfinite(e)) {
+      add(names[j] + " at its bound 0");
+      if (at_bound) (*at_bound)[j] = true;
+    } else if (j < positive.size() && positive[j] && !(p > 1e-300)) {
+      add(names[j] + " at its bound 0");
+      if (at_bound) (*at_bound)[j] = true;
+    } else if (!std::isfinite(e)) {
+      add("no finite error for " + names[j]);
+    } else if (e > std::abs(p)) {
+      add("relative error of " + names[j] + " above 1");
+    }
+  }
+  return why;
 }
 
 }  // namespace
@@ -164,6 +237,16 @@ RheologyFit fit_rheology(const ProfileTable& table, double h, double angle_deg, 
   out.c = out.rho * g * std::sin(angle_deg * kPi / 180.0);
   const double c = out.c;
   if (!(c > 0)) throw InputError(table.source + ": c = rho g sin(theta) is not positive; the Bagnold fits need a tilt and gravity");
+  // A run at rest has shear rates of noise only: no layer to fit.
+  double gdot_max = 0;
+  for (std::size_t i : layer)
+    if (std::isfinite(gdc[i])) gdot_max = std::max(gdot_max, gdc[i]);
+  out.gdot_max = gdot_max;
+  if (!(gdot_max >= options.min_shear_rate))
+    throw InputError(table.source + ": no flowing layer to fit: the largest shear rate in 0 < z < h = " +
+                     std::to_string(h) + " is " + std::to_string(gdot_max) + " per tau, below the flow threshold " +
+                     std::to_string(options.min_shear_rate) +
+                     " (--min-shear-rate); the grains are at rest (see `plugflow-analyze steady`: no_flow)");
 
   // Bagnold: start from the exact linear solution in sqrt(c/kappa).
   double num = 0, den = 0;
@@ -184,6 +267,8 @@ RheologyFit fit_rheology(const ProfileTable& table, double h, double angle_deg, 
   out.bagnold = fit_curve(bagnold, out.z, out.vx, out.vx_err, {kappa0}, {true});
   out.bagnold_kappa = out.bagnold.params[0];
   out.bagnold_kappa_err = out.bagnold.errors[0];
+  out.bagnold_invalid = fit_problems(out.bagnold, {"kappa"}, {true});
+  out.bagnold_valid = out.bagnold_invalid.empty();
 
   // Modified: a few starts in beta, keep the best converged one.
   const CurveModel modified = [h, c](const std::vector<double>& p, double z, std::vector<double>& grad) {
@@ -193,8 +278,12 @@ RheologyFit fit_rheology(const ProfileTable& table, double h, double angle_deg, 
   for (double v : out.vx) vmax = std::max(vmax, std::abs(v));
   const double gdot_scale = vmax > 0 ? vmax / h : 1.0;
   bool have = false;
-  for (double f : {0.0, 0.3, 1.0, 3.0}) {
-    CurveFit fit = fit_curve(modified, out.z, out.vx, out.vx_err, {kappa0, f * kappa0 * gdot_scale}, {true, false});
+  // kappa and beta both > 0 (log parameters): beta is the viscosity-like
+  // linear term; letting it go negative lets the fit slide into a degenerate
+  // profile (kappa -> inf, beta -> -inf, Omega -> -1). beta starts small, not
+  // 0, since the log parameter cannot start at 0.
+  for (double f : {0.01, 0.3, 1.0, 3.0}) {
+    CurveFit fit = fit_curve(modified, out.z, out.vx, out.vx_err, {kappa0, f * kappa0 * gdot_scale}, {true, true});
     const bool better = !have || (fit.converged && !out.modified.converged) ||
                         (fit.converged == out.modified.converged && fit.chi2 < out.modified.chi2);
     if (better) {
@@ -206,17 +295,26 @@ RheologyFit fit_rheology(const ProfileTable& table, double h, double angle_deg, 
   out.beta = out.modified.params[1];
   out.kappa_err = out.modified.errors[0];
   out.beta_err = out.modified.errors[1];
-  out.kappa_at_bound = !(out.kappa > 1e-6 * out.kappa_err);
+  std::vector<bool> at_bound;
+  out.modified_invalid = fit_problems(out.modified, {"kappa", "beta"}, {true, true}, &at_bound);
+  out.modified_valid = out.modified_invalid.empty();
+  out.kappa_at_bound = at_bound[0];
+  out.beta_at_bound = at_bound[1];
   for (double z : out.z) {
     out.bagnold_v.push_back(bagnold_velocity(z, h, c, out.bagnold_kappa));
     out.modified_v.push_back(modified_bagnold_velocity(z, h, c, out.kappa, out.beta));
   }
 
-  // Omega at h/4, h/2, 3h/4, with linear error propagation.
+  // Omega at h/4, h/2, 3h/4, with linear error propagation; NaN when the
+  // modified fit is not valid (its kappa and beta say nothing then).
   const auto& C = out.modified.covariance;
   for (int k = 0; k < 3; ++k) {
     const double z = h * (k + 1) / 4.0;
     out.omega_z[k] = z;
+    if (!out.modified_valid) {
+      out.omega_gdot[k] = out.omega[k] = out.omega_err[k] = kNaN;
+      continue;
+    }
     out.omega_gdot[k] = modified_bagnold_shear_rate(z, h, c, out.kappa, out.beta);
     out.omega[k] = omega_at(z, h, c, out.kappa, out.beta);
     const double dk = 1e-6 * out.kappa, db = 1e-6 * std::max(std::abs(out.beta), 1e-6 * out.kappa);

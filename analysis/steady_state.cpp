@@ -1,5 +1,7 @@
 #include "analysis/steady_state.hpp"
 
+#include "engine/scene.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -101,8 +103,12 @@ double correlation_time(const std::vector<double>& t, const std::vector<double>&
   return sum * (t[i1 - 1] - t[i0]) / static_cast<double>(n - 1);
 }
 
+// |change| < tolerance, or no significant trend and |change| < 2 tolerance:
+// an insignificant trend alone does not pass a large change (a noisy window
+// would otherwise pass whatever it does).
 bool passes(const Fit& f, const SteadyTest& test) {
-  return f.significance() < test.sigmas || f.relative_change() < test.tolerance;
+  const double change = f.relative_change();
+  return change < test.tolerance || (f.significance() < test.sigmas && change < 2 * test.tolerance);
 }
 
 std::string fmt(double v) {
@@ -160,14 +166,15 @@ std::string SteadyTest::describe() const {
     << " samples per window, else undetermined. no_flow: every sample of the last window below " << fmt(rest_energy)
     << " m g d. steady: straight-line fit to the means of " << blocks
     << " equal blocks (slope error from the block residuals, which absorbs autocorrelation shorter than a block) "
-       "over the last window: trend not significant (|slope| < "
-    << fmt(sigmas) << " sigma) or change across the window < " << fmt(100 * tolerance)
-    << "% of the mean; the steady window is the longest trailing run of whole windows each passing that test, "
+       "over the last window: change across the window < "
+    << fmt(100 * tolerance) << "% of the mean, or trend not significant (|slope| < " << fmt(sigmas)
+    << " sigma) and change < " << fmt(200 * tolerance) << "%; the steady window is the longest trailing run of whole windows each passing that test, "
        "with means agreeing (within "
     << fmt(sigmas) << " sigma or " << fmt(100 * tolerance)
-    << "%), and passing it as one stretch. unstable: the last window grows significantly by more than "
-    << fmt(100 * tolerance) << "% and its slope is not significantly below " << fmt(accel_ratio)
-    << " x the slope of the window before. Otherwise undetermined.";
+    << "%), and passing it as one stretch. unstable: the last window grows significantly (" << fmt(sigmas)
+    << " sigma) and fails the steady test, the window before also grows significantly, and the last slope is not "
+       "significantly below "
+    << fmt(accel_ratio) << " x the slope of the window before. Otherwise undetermined.";
   return s.str();
 }
 
@@ -243,33 +250,67 @@ SteadyResult classify(const std::vector<double>& time, const std::vector<double>
     fill(r, best, test);
     r.cls = SteadyClass::steady;
     r.message = "steady over [" + fmt(best.t0) + ", " + fmt(best.t1) + "] tau (" + fmt(r.windows) + " windows): " +
-                (best.significance() < test.sigmas ? "no significant trend" : "change below tolerance") + "; " +
+                (best.relative_change() < test.tolerance ? "change below the tolerance"
+                                                           : "no significant trend and change below twice the tolerance") + "; " +
                 trend_words(best);
     return r;
   }
 
-  if (last.slope > 0) {
-    // Growth that dies out (approach to a plateau) vs growth that goes on:
-    // the slope of the last window against that of the window before.
+  if (last.slope > 0 && last.significance() >= test.sigmas) {
+    // Sustained growth vs growth that dies out (approach to a plateau) or
+    // that is not sustained at all (a fluctuation after a dip): the window
+    // before must itself grow significantly, and the last window's slope must
+    // not be significantly below accel_ratio times its slope.
     const Fit prev = block_fit(time, ke, start_of(2.0), last0, test.blocks);
+    const bool prev_growing = prev.slope > 0 && prev.significance() >= test.sigmas;
     const bool slowing = test.accel_ratio * prev.slope - last.slope >=
                          test.sigmas * std::hypot(test.accel_ratio * prev.slope_err, last.slope_err);
+    const std::string before = "slope " + fmt(prev.slope) + " +- " + fmt(prev.slope_err) + " per tau (" +
+                               fmt(prev.significance()) + " sigma) over the window before";
+    if (!prev_growing) {
+      r.message = "undetermined: kinetic energy grows over the last window but not over the window before (" + before +
+                  ", not significantly positive at " + fmt(test.sigmas) +
+                  " sigma), so the growth is not sustained: run longer; " + trend_words(last);
+      return r;
+    }
     if (!slowing) {
       r.cls = SteadyClass::unstable;
-      r.message = "unstable: kinetic energy keeps growing to the end; " + trend_words(last) + "; slope " +
-                  fmt(prev.slope) + " per tau over the window before";
+      r.message = "unstable: kinetic energy keeps growing to the end; " + trend_words(last) + "; " + before;
       return r;
     }
     r.message = "undetermined: kinetic energy still growing but slowing down (slope " + fmt(prev.slope) + " then " +
                 fmt(last.slope) + " per tau over the last two windows): run longer; " + trend_words(last);
     return r;
   }
-  r.message = "undetermined: kinetic energy still decreasing and above the rest energy " + fmt(test.rest_energy) +
-              ": run longer; " + trend_words(last);
+  if (last.significance() < test.sigmas) {
+    r.message = "undetermined: no significant trend over the last window, but its change of " +
+                fmt(100 * last.relative_change()) + "% is above twice the tolerance (" + fmt(200 * test.tolerance) +
+                "%): the kinetic energy fluctuates too much for a steady verdict; run longer or pass a longer "
+                "--window; " +
+                trend_words(last);
+    return r;
+  }
+  const auto above = std::count_if(ke.begin() + static_cast<std::ptrdiff_t>(last0), ke.end(),
+                                   [&](double e) { return !(e < test.rest_energy); });
+  r.message = "undetermined: kinetic energy still decreasing, " + std::to_string(above) + " of " +
+              std::to_string(n - last0) + " samples of the last window at or above the rest energy " +
+              fmt(test.rest_energy) + " m g d (mean " + fmt(last.mean) + "): run longer; " + trend_words(last);
   return r;
 }
 
 }  // namespace
+
+SteadyTest steady_test_of(const Scene& scene) {
+  SteadyTest t;
+  t.window = scene.steady_window;
+  t.sigmas = scene.steady_sigmas;
+  t.tolerance = scene.steady_tolerance;
+  t.rest_energy = scene.steady_rest_energy;
+  t.blocks = scene.steady_blocks;
+  t.min_windows = scene.steady_min_windows;
+  t.accel_ratio = scene.steady_accel_ratio;
+  return t;
+}
 
 SteadyResult classify_steady(const std::vector<double>& time, const std::vector<double>& ke, const SteadyTest& test) {
   test.validate();

@@ -16,22 +16,30 @@
 //    time, which is how the error accounts for autocorrelation), the block
 //    means are fitted by a straight line KE = a + b t, and the slope's
 //    standard error comes from the residuals of that fit (blocks - 2
-//    degrees of freedom). The window passes if the trend is not significant,
-//    |b| < sigmas * err(b), OR if the relative change across the window is
-//    small, |b| (t1 - t0) / mean < tolerance. The window reported is the
+//    degrees of freedom). With the relative change across the window
+//    |b| (t1 - t0) / mean, the window passes iff
+//        |change| < tolerance
+//     OR (|b| < sigmas * err(b)  AND  |change| < 2 * tolerance):
+//    a small change passes whatever its significance, an insignificant trend
+//    passes only if its change is not large either (a noisy window with a
+//    13% change is not steady just because the noise hides the trend). The
+//    window reported is the
 //    longest trailing stretch of whole windows (k = 1, 2, ... windows back
 //    from the end, within the data) that still passes the same test as one
 //    stretch, each added window passing the test on its own and its mean
 //    agreeing with the stretch's (within sigmas combined errors, or within
 //    tolerance); mean, slope and their errors are over the stretch.
-//  - unstable: the last window fails with b > 0 (significant, and growing
-//    by more than tolerance across it), and the growth does not die out:
-//    the slope of the last window is not significantly (at sigmas) below
-//    accel_ratio times the slope of the window before (a flow still
-//    accelerating towards a plateau slows down; one that accelerates for
-//    ever does not).
-//  - undetermined otherwise: still decaying but above rest_energy, or
-//    growing and slowing down; the message says which.
+//  - unstable: sustained growth. The last window fails with b > 0
+//    significant (at sigmas), the window before also has a significantly
+//    positive slope, and the slope of the last window is not significantly
+//    (at sigmas) below accel_ratio times that of the window before (a flow
+//    still accelerating towards a plateau slows down; one that accelerates
+//    for ever does not).
+//  - undetermined otherwise, the message says which: still decaying (with
+//    how many samples of the last window are above rest_energy), growing
+//    but slowing down, growing over the last window only (the window before
+//    has no significant growth: a fluctuation, not sustained growth), or no
+//    significant trend but a change above 2 * tolerance (too noisy).
 // Block errors are trustworthy when a block (window / blocks) is much
 // longer than the correlation time of the KE fluctuations; the result
 // carries that time (integrated autocorrelation of the last window's
@@ -40,6 +48,10 @@
 #include <cstddef>
 #include <string>
 #include <vector>
+
+namespace plugflow {
+struct Scene;
+}
 
 namespace plugflow::analysis {
 
@@ -79,6 +91,10 @@ struct SteadyResult {
 // time: increasing; kinetic_per_grain: KE per mobile grain (translational +
 // rotational), same length. Throws std::invalid_argument on mismatched
 // lengths or decreasing time; an empty or short series is undetermined.
+// A scene's [steady] table (engine/scene.hpp steady_*) as the test: what
+// run.until_steady applies and what the analysis commands start from.
+SteadyTest steady_test_of(const Scene& scene);
+
 SteadyResult classify_steady(const std::vector<double>& time, const std::vector<double>& kinetic_per_grain,
                              const SteadyTest& test);
 

@@ -8,19 +8,7 @@
 
 namespace plugflow {
 
-analysis::SteadyTest steady_test_of(const Scene& scene) {
-  analysis::SteadyTest t;
-  t.window = scene.steady_window;
-  t.sigmas = scene.steady_sigmas;
-  t.tolerance = scene.steady_tolerance;
-  t.rest_energy = scene.steady_rest_energy;
-  t.blocks = scene.steady_blocks;
-  t.min_windows = scene.steady_min_windows;
-  t.accel_ratio = scene.steady_accel_ratio;
-  return t;
-}
-
-SteadyWatch::SteadyWatch(const Scene& scene) : test_(steady_test_of(scene)), sample_time_(scene.sample_time) {
+SteadyWatch::SteadyWatch(const Scene& scene) : test_(analysis::steady_test_of(scene)), sample_time_(scene.sample_time) {
   test_.validate();
   // About ten checks per window, on observables rows: the classification
   // is linear in the rows, so this keeps it a negligible cost.

@@ -49,7 +49,5 @@ class SteadyWatch {
   bool checked_ = false;
 };
 
-// The scene's [steady] table as the analysis test.
-analysis::SteadyTest steady_test_of(const Scene& scene);
 
 }  // namespace plugflow

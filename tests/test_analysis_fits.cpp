@@ -155,7 +155,12 @@ TEST_CASE("analysis fits: no step in phi (A = 0) gives no plug") {
   const PlugWidth p = measure_plug(t);
   CHECK_FALSE(p.step_found);
   CHECK(p.w_phi == 0.0);
-  CHECK(p.h == doctest::Approx(p.surface));
+  // No step: h falls back to the top of the shearing region (gdot is flat up
+  // to the surface here, so h is the last slab centre below it), not the
+  // whole slab.
+  CHECK(p.h_source == "shear");
+  CHECK(p.h == doctest::Approx(p.surface - p.w_shear));
+  CHECK(p.h < p.surface);
 }
 
 TEST_CASE("analysis fits: shear rate vanishing above a known height gives w_shear") {
@@ -323,7 +328,7 @@ TEST_CASE("analysis fits: plug and rheology commands write their files") {
   const double z0 = 50.0, surface = 70.0, kappa = 8, beta = 4;
   const auto z = slab_centres(80);
   const auto phi = stepped_phi(z, z0, 1.5, surface);
-  const double h = surface - z0;  // what the step fit should find, about
+  const double h = z0;  // the flowing layer below the step, as the step fit should find (about)
   std::map<std::string, std::vector<double>> cols{{"z", z}, {"phi", phi}};
   const double c = c_of(0.54, 22.0);
   for (double zi : z) {
@@ -367,4 +372,107 @@ TEST_CASE("analysis fits: plug and rheology commands write their files") {
   const CommandResult bad = run_analyze("rheology " + empty.path.string());
   CHECK(bad.status == 2);
   CHECK(bad.output.find("plugflow-analyze profiles") != std::string::npos);
+}
+
+TEST_CASE("analysis fits: no volume-fraction step: h from the shear rate, and h_source says so") {
+  // Uniform phi up to the surface at 50; shear dies linearly at z = 40.
+  const auto z = slab_centres(60);
+  std::vector<double> phi, gdot;
+  for (double zi : z) {
+    phi.push_back(0.58 * 0.5 * (1.0 - std::tanh((zi - 50.0) / 0.7)));
+    gdot.push_back(zi < 40.0 ? 0.1 * (40.0 - zi) / 40.0 : 0.0);
+  }
+  const auto t = parse_profile_table(profiles_csv({{"z", z}, {"phi", phi}, {"gdot", gdot}}, z.size()), "noplug.csv");
+  const PlugWidth p = measure_plug(t);
+  CHECK_FALSE(p.step_found);
+  CHECK(p.h_source == "shear");
+  CHECK(p.z_shear == doctest::Approx(40.0 - 0.1 * 39.5).epsilon(1e-9));
+  CHECK(p.h == doctest::Approx(p.surface - p.w_shear));
+  CHECK(p.h < 40.0);  // the old fallback was h = surface (about 50): Bagnold through the plug
+  // No shear at all: h is the whole slab, and h_source says so.
+  const auto still = parse_profile_table(
+      profiles_csv({{"z", z}, {"phi", phi}, {"gdot", std::vector<double>(z.size(), 0.0)}}, z.size()), "still.csv");
+  const PlugWidth q = measure_plug(still);
+  CHECK(q.h_source == "surface");
+  CHECK(std::isnan(q.w_shear));
+  CHECK(q.h == doctest::Approx(q.surface));
+}
+
+TEST_CASE("analysis fits: w_shear uses the signed shear rate and leaves out the slabs near an empty top") {
+  // As run A = 0.3 of the sweep: shear dies at about z = 25 below a surface
+  // at 30, and the 5-slab slope reaches into the empty slabs and comes out
+  // negative in the top slabs (-0.3 and -0.2 of the maximum). The old |gdot|
+  // test stopped there and gave w_shear ~ 0.1.
+  const double surface = 30.0;
+  const auto z = slab_centres(32);
+  std::vector<double> gdot;
+  const auto phi = stepped_phi(z, 10.0, 30.0, surface);  // no usable step
+  for (double zi : z) gdot.push_back(zi < 25.0 ? 0.02 * (25.0 - zi) / 25.0 : 0.0);
+  gdot[28] = -0.006;  // z = 28.5
+  gdot[29] = -0.004;  // z = 29.5 (the surface is about 30)
+  gdot[30] = -0.012;  // above the surface: left out
+  gdot[31] = -0.02;
+  const auto t = parse_profile_table(profiles_csv({{"z", z}, {"phi", phi}, {"gdot", gdot}}, z.size()), "a03.csv");
+  const PlugWidth p = measure_plug(t);
+  CHECK(p.gdot_max == doctest::Approx(0.02 * 24.5 / 25.0));
+  CHECK(p.z_gdot_max == doctest::Approx(0.5));
+  // gdot = 0.1 gdot_max at 25 - 0.1 * 24.5 = 22.55 on the linear decay.
+  CHECK(p.z_shear == doctest::Approx(22.55).epsilon(1e-9));
+  CHECK(p.w_shear == doctest::Approx(p.surface - 22.55).epsilon(1e-9));
+  CHECK(p.w_shear > 5.0);
+}
+
+TEST_CASE("analysis fits: degenerate fits are flagged, beta >= 0, Omega null when the modified fit is not valid") {
+  SUBCASE("exact Bagnold data: beta runs to its bound 0, the modified fit is not valid, Omega NaN") {
+    const double h = 30, kappa = 40;
+    const LayerData d = layer(h, kappa, 0.0, true, 0.002, 5);
+    const RheologyFit r = fit_rheology(table_of(d), h, 22.0, 1.0);
+    CHECK(r.bagnold_valid);
+    CHECK(r.beta >= 0.0);
+    CHECK_FALSE(r.modified_valid);
+    CHECK(r.modified_invalid.find("beta") != std::string::npos);
+    for (int k = 0; k < 3; ++k) CHECK(std::isnan(r.omega[k]));
+  }
+  SUBCASE("exact modified data: valid, Omega finite") {
+    const double h = 30, kappa = 8, beta = 4;
+    const LayerData d = layer(h, kappa, beta, false, 0.002, 6);
+    const RheologyFit r = fit_rheology(table_of(d), h, 22.0, 1.0);
+    INFO(r.modified_invalid);
+    CHECK(r.modified_valid);
+    CHECK(r.beta == doctest::Approx(beta).epsilon(0.1));
+    for (int k = 0; k < 3; ++k) CHECK(std::isfinite(r.omega[k]));
+  }
+  SUBCASE("a linear velocity profile (constant shear rate) does not slide into kappa -> inf, beta < 0") {
+    // The old fit went to kappa ~ 1e9, beta ~ -1e7 and Omega = -1 exactly.
+    LayerData d = layer(30, 40, 0.0, true, 0.01, 7);
+    for (std::size_t i = 0; i < d.rows; ++i) d.cols["vx"][i] = 0.03 * std::min(d.cols["z"][i], 30.0);
+    const RheologyFit r = fit_rheology(table_of(d), 30, 22.0, 1.0);
+    CHECK(r.beta >= 0.0);
+    CHECK(r.kappa > 0.0);
+    if (!r.modified_valid)
+      for (int k = 0; k < 3; ++k) CHECK(std::isnan(r.omega[k]));
+    for (int k = 0; k < 3; ++k) CHECK(!(r.omega[k] == doctest::Approx(-1.0)));
+  }
+  SUBCASE("local law: a concave stress (kappa < 0 unconstrained) holds kappa at 0 and is not valid") {
+    LayerData d = layer(30, 40, 0.0, true, 0.01, 8);
+    for (std::size_t i = 0; i < d.rows; ++i) {
+      const double g = d.cols["gdot"][i];
+      d.cols["sxz"][i] = 0.5 + 20.0 * g - 100.0 * g * g;
+    }
+    const RheologyFit r = fit_rheology(table_of(d), 30, 22.0, 1.0);
+    CHECK(r.local.kappa == 0.0);
+    CHECK(r.local.kappa_at_bound);
+    CHECK(r.local.beta >= 0.0);
+    CHECK_FALSE(r.local.valid);
+  }
+  SUBCASE("a layer at rest is an InputError: no flowing layer to fit") {
+    LayerData d = layer(30, 40, 0.0, true, 0.01, 9);
+    for (std::size_t i = 0; i < d.rows; ++i) d.cols["gdot"][i] = 1e-5 * std::sin(static_cast<double>(i));
+    try {
+      fit_rheology(table_of(d), 30, 22.0, 1.0);
+      FAIL("no exception");
+    } catch (const InputError& e) {
+      CHECK(std::string(e.what()).find("no flowing layer") != std::string::npos);
+    }
+  }
 }

@@ -6,6 +6,7 @@
 #include "cli_runner.hpp"
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -248,13 +249,16 @@ TEST_CASE("analysis steady: thresholds change the verdict as documented") {
   INFO(r.message);
   CHECK(r.cls == SteadyClass::unstable);
   CHECK(r.test.find("1%") != std::string::npos);
-  // The same drift in large noise is not significant at 3 sigma -> steady
-  // even at tolerance 1%, and significant when sigmas is tiny -> unstable.
+  // The same drift in large noise is not significant at 3 sigma, but its
+  // fitted change across the last window (31%) is above twice the tolerance:
+  // undetermined (the old rule called it steady because the trend was not
+  // significant), and not steady either when sigmas is tiny.
   const Series noisy = make(100.0, 0.05, [](double t) { return 1.0 + 0.001 * t; }, 0.3, 2.0);
   const SteadyResult n1 = classify(noisy, strict);
   INFO(n1.message);
-  CHECK(n1.cls == SteadyClass::steady);
+  CHECK(n1.cls == SteadyClass::undetermined);
   CHECK(n1.significance < 3);
+  CHECK(n1.message.find("twice the tolerance") != std::string::npos);
   SteadyTest loose = strict;
   loose.sigmas = 0.01;
   CHECK(classify(noisy, loose).cls != SteadyClass::steady);
@@ -334,4 +338,96 @@ TEST_CASE("analysis steady: a synthetic dump read back through the reader, stead
   Scratch empty;
   CHECK(run_analyze("steady " + empty.path.string(), &out) == 2);
   CHECK(out.find("dump.h5") != std::string::npos);
+}
+
+TEST_CASE("analysis steady: growth after a dip is not sustained growth (undetermined, not unstable)") {
+  // As run A = 0.2 of the validation sweep: KE fluctuating without a trend,
+  // the last window rising out of a dip that the window before fell into.
+  // The old rule called any growth after a negative slope "keeps growing".
+  const Series s = make(100.0, 0.05, [](double t) { return 0.16 - 0.03 * std::cos(2 * 3.14159265358979323846 * (t - 80) / 40); }, 0.002);
+  const SteadyResult r = classify(s);
+  INFO(r.message);
+  CHECK(r.slope > 0);
+  CHECK(r.significance > 3);
+  CHECK(r.cls == SteadyClass::undetermined);
+  CHECK(r.message.find("not sustained") != std::string::npos);
+  CHECK(r.test.find("the window before also grows significantly") != std::string::npos);
+}
+
+TEST_CASE("analysis steady: an insignificant trend with a large change is not steady") {
+  // As run A = 0.4 of the sweep: a change of 31% across the last window,
+  // hidden by noise (1.8 sigma). The old rule passed any insignificant trend.
+  const Series noisy = make(100.0, 0.05, [](double t) { return 1.0 + 0.001 * t; }, 0.3, 2.0);
+  const SteadyResult r = classify(noisy);
+  INFO(r.message);
+  CHECK(r.significance < 3);
+  CHECK(r.relative_change > 0.10);
+  CHECK(r.cls == SteadyClass::undetermined);
+  // Insignificant and below twice the tolerance: steady.
+  SteadyTest wide;
+  wide.tolerance = 0.2;
+  const SteadyResult w = classify(noisy, wide);
+  INFO(w.message);
+  CHECK(w.cls == SteadyClass::steady);
+  CHECK(w.relative_change < 2 * wide.tolerance);
+  CHECK(w.test.find("change < 40%") != std::string::npos);
+}
+
+TEST_CASE("analysis steady: a decaying run says how many samples are above the rest energy") {
+  // Mean below the rest energy 1e-4, many samples above it, decreasing.
+  const Series s = make(100.0, 0.05, [](double t) { return 9e-5 - 1e-6 * (t - 90) + 3e-5 * std::sin(2 * 3.14159265358979323846 * t); });
+  const SteadyResult r = classify(s);
+  INFO(r.message);
+  CHECK(r.cls == SteadyClass::undetermined);
+  CHECK(r.mean < 1e-4);
+  std::size_t above = 0, last = 0;
+  for (std::size_t i = 0; i < s.t.size(); ++i)
+    if (s.t[i] >= 80.0 - 1e-9) ++last, above += s.e[i] >= 1e-4 ? 1 : 0;
+  CHECK(r.message.find(std::to_string(above) + " of " + std::to_string(last) + " samples") != std::string::npos);
+  CHECK(r.message.find("and above the rest energy") == std::string::npos);
+}
+
+TEST_CASE("analysis steady: the commands take the run's [steady] thresholds unless given") {
+  // The scene of the run asks for a 10-tau window and 5 blocks, as the
+  // engine's run.until_steady applied them (both through
+  // analysis::steady_test_of).
+  Scratch dir;
+  const Series ke = make(60.0, 0.05, [](double t) { return 0.5 * (1 - std::exp(-t / 3.0)); }, 0.005);
+  write_run(dir.path, ke, 2.5, 22.0, 120, 20);
+  plugflow::Scene scene = plugflow::read_scene((dir.path / "scene.toml").string()).scene;
+  scene.steady_window = 10.0;
+  scene.steady_blocks = 5;
+  scene.steady_tolerance = 0.04;
+  scene.steady_min_windows = 3.0;
+  {
+    std::ofstream out(dir.path / "scene.toml");
+    out << plugflow::scene_to_toml(scene);
+  }
+  const SteadyTest engine = plugflow::analysis::steady_test_of(scene);  // what the engine's SteadyWatch uses
+  const SteadyResult expect = plugflow::analysis::classify_run(dir.path.string(), engine);
+  const SteadyResult defaults = plugflow::analysis::classify_run(dir.path.string(), SteadyTest{});
+  REQUIRE(expect.cls == SteadyClass::steady);
+  REQUIRE(defaults.t0 != doctest::Approx(expect.t0));  // the scene's window matters here
+
+  std::string out;
+  REQUIRE(run_analyze("steady " + dir.path.string() + " --json", &out) == 0);
+  INFO(out);
+  const nlohmann::json j = nlohmann::json::parse(out.substr(out.find('{')));
+  CHECK(j["class"] == "steady");
+  CHECK(j["t0"].get<double>() == doctest::Approx(expect.t0));
+  CHECK(j["t1"].get<double>() == doctest::Approx(expect.t1));
+  CHECK(j["thresholds"]["window"].get<double>() == 10.0);
+  CHECK(j["thresholds"]["blocks"].get<int>() == 5);
+  CHECK(j["thresholds"]["tolerance"].get<double>() == 0.04);
+  // An option given overrides that one threshold only.
+  REQUIRE(run_analyze("steady " + dir.path.string() + " --json --sigmas 4", &out) == 0);
+  const nlohmann::json k = nlohmann::json::parse(out.substr(out.find('{')));
+  CHECK(k["thresholds"]["sigmas"].get<double>() == 4.0);
+  CHECK(k["thresholds"]["window"].get<double>() == 10.0);
+  CHECK(k["thresholds"]["blocks"].get<int>() == 5);
+  // phase uses the same per-run thresholds.
+  REQUIRE(run_analyze("phase " + dir.path.string() + " --json", &out) == 0);
+  const nlohmann::json p = nlohmann::json::parse(out.substr(out.find('{')));
+  CHECK(p["runs"][0]["t0"].get<double>() == doctest::Approx(expect.t0));
+  CHECK(p["runs"][0]["test"].get<std::string>().find("window 10 tau") != std::string::npos);
 }

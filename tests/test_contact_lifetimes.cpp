@@ -164,7 +164,7 @@ TEST_CASE("contact lifetimes: band rules, band limits, first bin, overflow and n
   CHECK(col.pdf_err[0] == doctest::Approx(1.0 / (8 * 0.01)));
   // long-lived (> 0.3 tau): g and j of 8
   CHECK(col.long_fraction == doctest::Approx(2.0 / 8.0));
-  CHECK(col.long_fraction_err == doctest::Approx(std::sqrt(0.25 * 0.75 / 8.0)));
+  CHECK(col.long_fraction_err_binomial == doctest::Approx(std::sqrt(0.25 * 0.75 / 8.0)));
   const double mean = (0.005 + 0.010 + 0.011 + 0.06 + 0.1 + 0.5 + 0.003 + 1.0) / 8.0;
   CHECK(col.mean == doctest::Approx(mean));
 }
@@ -243,4 +243,54 @@ TEST_CASE("contacts command: several runs in one table, window from the steady t
   const nlohmann::json js = nlohmann::json::parse(steady.output.substr(steady.output.find('{')));
   CHECK(js["runs"][0]["window_rule"].get<std::string>().find("steady") != std::string::npos);
   CHECK(js["runs"][0]["window"][1].get<double>() == doctest::Approx(20.0));
+}
+
+TEST_CASE("contact lifetimes: long-lived fraction error from sub-windows, binomial kept beside") {
+  // Window [0, 10], 5 blocks of 2 tau by the censoring time. Long contacts
+  // come in bursts (as a jammed cluster does): blocks 0 and 3 all long, the
+  // others all short, 100 contacts per block.
+  LifetimeSample s;
+  s.from = 0;
+  s.to = 10;
+  for (int b = 0; b < 5; ++b)
+    for (int i = 0; i < 100; ++i) {
+      s.lifetimes.push_back(b == 0 || b == 3 ? 0.5 : 0.05);
+      s.times.push_back(2.0 * b + 0.02 * (i + 1) - 1e-9);  // inside (2b, 2b + 2]
+    }
+  LifetimeOptions o;
+  const LifetimeHistogram h = histogram({s}, o, 1.0, true);
+  const auto& c = h.columns[0];
+  CHECK(c.long_fraction == doctest::Approx(0.4));
+  CHECK(c.long_fraction_err_binomial == doctest::Approx(std::sqrt(0.4 * 0.6 / 500)));
+  // Block values 1, 0, 0, 1, 0: std (n - 1) = sqrt(0.3), / sqrt(5).
+  REQUIRE(c.blocks == 5);
+  CHECK(c.block_long_fraction[3] == 1.0);
+  CHECK(c.long_fraction_err == doctest::Approx(std::sqrt(0.3) / std::sqrt(5.0)));
+  CHECK(c.long_fraction_err > 5 * c.long_fraction_err_binomial);
+  // Block means 0.5, 0.05, 0.05, 0.5, 0.05: std = 0.45 sqrt(0.3).
+  CHECK(c.mean_err == doctest::Approx(0.45 * std::sqrt(0.3) / std::sqrt(5.0)));
+  // Evenly mixed contacts: block values all 0.4, block error 0.
+  LifetimeSample m = s;
+  for (std::size_t i = 0; i < m.lifetimes.size(); ++i) m.lifetimes[i] = i % 5 < 2 ? 0.5 : 0.05;
+  CHECK(histogram({m}, o, 1.0, true).columns[0].long_fraction_err == doctest::Approx(0.0));
+  LifetimeOptions bad;
+  bad.blocks = 1;
+  CHECK_THROWS_AS(histogram({s}, bad, 1.0, true), InputError);
+}
+
+TEST_CASE("contact lifetimes: each counted contact keeps the time its censoring rule used") {
+  ScratchDir scratch;
+  const std::string log = write_log(scratch.path);
+  const LifetimeSample e = sample_lifetimes(log, 20.0, window("end"));
+  REQUIRE(e.times.size() == e.lifetimes.size());
+  for (double t : e.times) CHECK((t > 5.0 && t <= 15.0));
+  CHECK(e.from == 5.0);
+  CHECK(e.to == 15.0);
+  const LifetimeSample b = sample_lifetimes(log, 20.0, window("begin"));
+  REQUIRE(b.times.size() == b.lifetimes.size());
+  for (double t : b.times) CHECK((t >= 5.0 && t < 15.0));
+  // Contact j (14 -> 15 tau) is in the last of 5 blocks under `end`.
+  const LifetimeHistogram h = histogram({e}, window("end"), 1.0, true);
+  CHECK(h.columns[0].block_long_fraction.size() == 5);
+  CHECK(h.columns[0].block_long_fraction[4] == doctest::Approx(1.0));  // only j ends in (13, 15]; e ends after t1
 }

@@ -35,14 +35,25 @@ std::string format_number(double v);
 
 }  // namespace plugflow::analyze
 
-namespace plugflow::analysis {
-struct SteadyTest;
-}
+#include "analysis/steady_state.hpp"
 
 namespace plugflow::analyze {
 // The steady-state test's options (steady_command.cpp), for every command
 // that classifies runs: --window, --sigmas, ... each after `prefix` (e.g.
 // "steady-" gives --steady-window where the plain names are taken).
-void add_steady_test_options(CLI::App& cmd, analysis::SteadyTest& test, const std::string& prefix = "");
+// Defaults per run directory: the run's own thresholds, DIR/scene.toml
+// [steady] (what run.until_steady applied; SteadyTest{} when DIR has no
+// scene.toml, and a scene without a [steady] table has the same defaults),
+// with only the options given on the command line overriding them. So
+// `plugflow-analyze steady DIR` repeats the engine's verdict by default.
+struct SteadyTestOptions {
+  analysis::SteadyTest given;  // the command-line values (only those with count() > 0 are used)
+  CLI::Option *window = nullptr, *sigmas = nullptr, *tolerance = nullptr, *rest_energy = nullptr,
+              *blocks = nullptr, *min_windows = nullptr, *accel_ratio = nullptr;
+  // The test for the run in `dir`: its scene's [steady] values, overridden
+  // by the options given. InputError on a bad scene.toml.
+  analysis::SteadyTest for_run(const std::string& dir) const;
+};
+void add_steady_test_options(CLI::App& cmd, SteadyTestOptions& options, const std::string& prefix = "");
 
 }  // namespace plugflow::analyze

@@ -9,6 +9,8 @@
 // (label: the folder name), so that runs can be compared. Writes the first
 // DIR's analysis/contacts.csv (or --out): '#' comment lines with every
 // choice, then t_lo,t_hi,t_mid and <label>_count,<label>_pdf,<label>_pdf_err.
+// Errors of mean lifetime and long-lived fraction from --blocks sub-windows
+// (analysis/contact_lifetimes.hpp); the binomial error is given beside.
 #include <nlohmann/json.hpp>
 
 #include <cctype>
@@ -36,7 +38,7 @@ struct ContactsCli {
   analysis::LifetimeOptions lifetimes;
   std::optional<double> from, to, max_lifetime;
   bool unsteady = false, keep_first_bin = false;
-  analysis::SteadyTest test;
+  SteadyTestOptions test;
   std::string out;
 };
 
@@ -88,7 +90,7 @@ Run sample_run(const std::string& dir, const std::string& label, const ContactsC
     run.options.to = t_log;
     run.window_rule = "--unsteady: the whole flow, from the tilt to the end of the run";
   } else {
-    const analysis::SteadyResult r = analysis::classify_steady(series.time, series.kinetic_per_grain, cli.test);
+    const analysis::SteadyResult r = analysis::classify_steady(series.time, series.kinetic_per_grain, cli.test.for_run(dir));
     if (r.cls != analysis::SteadyClass::steady)
       throw InputError(dir + ": the run never reached steady state (" + std::string(analysis::to_string(r.cls)) +
                        ": " + r.message +
@@ -116,6 +118,11 @@ void write_csv(const std::string& path, const std::vector<Run>& runs, const anal
   out << "# bin " << format_number(h.bin) << " tau, bins (t_lo, t_hi]; first bin (0, " << format_number(h.bin)
       << "] " << (cli.keep_first_bin ? "kept" : "dropped (its count is below, and stays in the normalisation)")
       << "; pdf = count / (counted * bin), pdf_err = sqrt(count) / (counted * bin)\n";
+  out << "# errors of the mean lifetime and the long-lived fraction: std of the values in " << cli.lifetimes.blocks
+      << " equal consecutive sub-windows of the window (each contact in the sub-window of its "
+      << (cli.lifetimes.censoring == "end" ? "end" : "begin")
+      << " time, as the censoring rule) / sqrt(sub-windows with contacts); the binomial error (independent "
+         "contacts, too small) is given beside\n";
   for (std::size_t r = 0; r < runs.size(); ++r) {
     const Run& run = runs[r];
     const auto& c = h.columns[r];
@@ -126,8 +133,10 @@ void write_csv(const std::string& path, const std::vector<Run>& runs, const anal
         << format_number(run.sample.t_log) << "; complete_below " << format_number(run.sample.complete_below)
         << " tau; contacts in log " << run.sample.rows << ", in band " << run.sample.in_band << ", counted "
         << c.counted << ", first bin " << c.first_bin << ", overflow " << c.overflow << "; mean lifetime "
-        << format_number(c.mean) << " tau; fraction longer than " << format_number(run.options.long_lived) << " tau "
-        << format_number(c.long_fraction) << " +- " << format_number(c.long_fraction_err) << "\n";
+        << format_number(c.mean) << " +- " << format_number(c.mean_err) << " tau; fraction longer than "
+        << format_number(run.options.long_lived) << " tau " << format_number(c.long_fraction) << " +- "
+        << format_number(c.long_fraction_err) << " (std of " << c.blocks << " sub-window values / sqrt(" << c.blocks
+        << "); binomial, independent contacts: +- " << format_number(c.long_fraction_err_binomial) << ")\n";
   }
   out << "t_lo,t_hi,t_mid";
   for (const Run& run : runs) out << ',' << run.label << "_count," << run.label << "_pdf," << run.label << "_pdf_err";
@@ -162,11 +171,14 @@ Command add_contacts(CLI::App& cmd) {
   cmd.add_option("--max", cli->max_lifetime, "upper end of the last bin, tau (default: the longest lifetime)");
   cmd.add_flag("--keep-first-bin", cli->keep_first_bin, "keep the first bin (0, bin] (the paper drops it)");
   cmd.add_option("--long-lived", o.long_lived, "threshold of the long-lived fraction, tau")->capture_default_str();
+  cmd.add_option("--blocks", o.blocks,
+                 "sub-windows (by the censoring rule's time) for the errors of mean lifetime and long-lived fraction")
+      ->capture_default_str()
+      ->check(CLI::Range(2, 1000000));
   cmd.add_option("--out", cli->out, "CSV to write (default: the first DIR's analysis/contacts.csv)");
   add_steady_test_options(cmd, cli->test, "steady-");
   return [cli](const CommonOptions& common) {
     try {
-      cli->test.validate();
       const std::vector<std::string> labels = labels_for(common.dirs);
       std::vector<Run> runs;
       std::vector<analysis::LifetimeSample> samples;
@@ -200,8 +212,11 @@ Command add_contacts(CLI::App& cmd) {
                         {"first_bin", c.first_bin},
                         {"overflow", c.overflow},
                         {"mean_lifetime", number(c.mean)},
+                        {"mean_lifetime_err", number(c.mean_err)},
                         {"long_fraction", number(c.long_fraction)},
                         {"long_fraction_err", number(c.long_fraction_err)},
+                        {"long_fraction_err_binomial", number(c.long_fraction_err_binomial)},
+                        {"blocks", c.blocks},
                         {"count", c.count},
                         {"pdf", c.pdf},
                         {"pdf_err", c.pdf_err},
@@ -213,6 +228,7 @@ Command add_contacts(CLI::App& cmd) {
                                     {"band_rule", cli->lifetimes.band_rule},
                                     {"censoring", cli->lifetimes.censoring},
                                     {"long_lived", cli->lifetimes.long_lived},
+                                    {"error_blocks", cli->lifetimes.blocks},
                                     {"t_lo", h.lo},
                                     {"t_hi", h.hi},
                                     {"runs", jr}}
@@ -225,10 +241,10 @@ Command add_contacts(CLI::App& cmd) {
           const auto& c = h.columns[r];
           char window[64];
           std::snprintf(window, sizeof window, "%.4g..%.4g", runs[r].options.from, runs[r].options.to);
-          std::printf("%-24s %12s %12lld %10lld %10lld %12.4g %12.4g +- %.2g (> %g tau)\n", runs[r].label.c_str(),
-                      window, static_cast<long long>(c.counted), static_cast<long long>(c.first_bin),
-                      static_cast<long long>(c.overflow), c.mean, c.long_fraction, c.long_fraction_err,
-                      cli->lifetimes.long_lived);
+          std::printf("%-24s %12s %12lld %10lld %10lld %12.4g %12.4g +- %.2g (> %g tau; binomial +- %.2g)\n",
+                      runs[r].label.c_str(), window, static_cast<long long>(c.counted),
+                      static_cast<long long>(c.first_bin), static_cast<long long>(c.overflow), c.mean,
+                      c.long_fraction, c.long_fraction_err, cli->lifetimes.long_lived, c.long_fraction_err_binomial);
         }
         std::printf("%zu bins of %g tau (first %s) -> %s\n", h.lo.size(), h.bin,
                     cli->keep_first_bin ? "kept" : "dropped", path.c_str());

@@ -119,14 +119,14 @@ nlohmann::json number(double v) { return std::isfinite(v) ? nlohmann::json(v) : 
 }  // namespace
 
 Command add_phase(CLI::App& cmd) {
-  auto test = std::make_shared<analysis::SteadyTest>();
+  auto test = std::make_shared<SteadyTestOptions>();
   auto out_file = std::make_shared<std::string>();
   add_steady_test_options(cmd, *test);
   cmd.add_option("--out", *out_file, "CSV to write (default: the first DIR's analysis/phase.csv)");
   return [test, out_file](const CommonOptions& common) {
     try {
       std::vector<PhaseRow> rows;
-      for (const std::string& dir : common.dirs) rows.push_back(analyse(dir, *test));
+      for (const std::string& dir : common.dirs) rows.push_back(analyse(dir, test->for_run(dir)));
 
       std::string path = *out_file;
       if (path.empty()) {
@@ -161,7 +161,7 @@ Command add_phase(CLI::App& cmd) {
                           {"vx", number(r.vx)}, {"vx_err", number(r.vx_err)}, {"vx_frames", r.vx_frames},
                           {"vx_t0", number(r.vx_t0)}, {"vx_t1", number(r.vx_t1)}, {"t0", number(r.steady.t0)},
                           {"t1", number(r.steady.t1)}, {"message", r.steady.message},
-                          {"warning", r.steady.warning}});
+                          {"warning", r.steady.warning}, {"test", r.steady.test}});
         nlohmann::json table = nlohmann::json::array();
         for (double th : thetas) {
           nlohmann::json line = nlohmann::json::array();
@@ -174,7 +174,7 @@ Command add_phase(CLI::App& cmd) {
         std::cout << nlohmann::json{{"runs", runs},
                                     {"csv", path},
                                     {"pivot", {{"theta", thetas}, {"A", As}, {"cells", table}}},
-                                    {"test", test->describe()}}
+                                    {"test", rows.front().steady.test}}
                          .dump(2)
                   << "\n";
         return 0;
@@ -198,7 +198,8 @@ Command add_phase(CLI::App& cmd) {
         }
         std::cout << "\n";
       }
-      std::cout << "\nwritten: " << path << "\ntest: " << test->describe() << "\n";
+      std::cout << "\nwritten: " << path << "\ntest (each run's scene.toml [steady], overridden by the options given; the first run's): "
+                << rows.front().steady.test << "\n";
       return 0;
     } catch (const std::exception& e) {
       std::cerr << "plugflow-analyze phase: " << e.what() << "\n";

@@ -2,6 +2,8 @@
 // plug width from the volume-fraction step and from the shear rate, against
 // the prediction of paper eq. 10. Reads DIR/analysis/profiles.csv and
 // DIR/scene.toml, writes DIR/analysis/plug.csv (one header row, one row).
+// h_source says where h comes from: phi (the step), shear (no step: surface
+// - w_shear) or surface (neither); see analysis/plug_width.hpp.
 // Prints one row per run; --json prints one object: the keys below for one
 // DIR, {"runs": [ {...}, ... ]} for several. Unmeasurable values are null.
 #include <nlohmann/json.hpp>
@@ -29,7 +31,9 @@ nlohmann::json to_json(const std::string& dir, const analysis::PlugWidth& p) {
           {"w_predicted", p.w_predicted},
           {"surface", p.surface},
           {"h", p.h},
+          {"h_source", p.h_source},
           {"step_found", p.step_found},
+          {"shear_found", p.shear_found},
           {"z0", p.z0},
           {"z0_err", p.z0_err},
           {"step_width", p.step_width},
@@ -38,6 +42,7 @@ nlohmann::json to_json(const std::string& dir, const analysis::PlugWidth& p) {
           {"phi_bulk", p.phi_bulk},
           {"z_shear", p.z_shear},
           {"gdot_max", p.gdot_max},
+          {"z_gdot_max", p.z_gdot_max},
           {"shear_fraction", p.shear_fraction}};
 }
 
@@ -47,12 +52,17 @@ void write_csv(const std::string& dir, const analysis::PlugWidth& p) {
   std::filesystem::create_directories(path.parent_path(), ec);
   std::ofstream out(path);
   if (!out) throw InputError(path.string() + ": cannot write the file");
+  out << "# h_source " << p.h_source << ": h = "
+      << (p.h_source == "phi" ? "surface - w_phi" : p.h_source == "shear" ? "surface - w_shear (no volume-fraction step)"
+                                                                          : "surface (no step, no shear)")
+      << "\n";
   out << "w_phi,w_phi_err,w_shear,w_predicted,surface,h,step_found,z0,z0_err,step_width,phi_below,phi_above,phi_bulk,"
-         "z_shear,gdot_max,shear_fraction\n";
+         "z_shear,gdot_max,shear_fraction,shear_found,z_gdot_max\n";
   out << format_number(p.w_phi) << ',' << format_number(p.w_phi_err) << ',' << format_number(p.w_shear) << ',' << format_number(p.w_predicted) << ','
       << format_number(p.surface) << ',' << format_number(p.h) << ',' << (p.step_found ? 1 : 0) << ',' << format_number(p.z0) << ','
       << format_number(p.z0_err) << ',' << format_number(p.step_width) << ',' << format_number(p.step_low) << ',' << format_number(p.step_high) << ','
-      << format_number(p.phi_bulk) << ',' << format_number(p.z_shear) << ',' << format_number(p.gdot_max) << ',' << format_number(p.shear_fraction) << '\n';
+      << format_number(p.phi_bulk) << ',' << format_number(p.z_shear) << ',' << format_number(p.gdot_max) << ',' << format_number(p.shear_fraction) << ','
+      << (p.shear_found ? 1 : 0) << ',' << format_number(p.z_gdot_max) << '\n';
   if (!out) throw InputError(path.string() + ": write failed");
 }
 
@@ -74,16 +84,19 @@ Command add_plug(CLI::App& cmd) {
     nlohmann::json runs = nlohmann::json::array();
     try {
       if (!common.json)
-        std::printf("%-30s %10s %10s %10s %12s %10s %10s\n", "dir", "w_phi", "w_phi_err", "w_shear", "w_predicted",
-                    "surface", "h");
+        std::printf("%-30s %10s %10s %10s %12s %10s %10s %8s\n", "dir", "w_phi", "w_phi_err", "w_shear", "w_predicted",
+                    "surface", "h", "h_from");
       for (const auto& dir : common.dirs) {
         const analysis::PlugWidth p = analysis::measure_plug(dir, *options);
         write_csv(dir, p);
         if (common.json)
           runs.push_back(to_json(dir, p));
         else
-          std::printf("%-30s %10.3f %10.3f %10.3f %12.3f %10.3f %10.3f%s\n", dir.c_str(), p.w_phi, p.w_phi_err,
-                      p.w_shear, p.w_predicted, p.surface, p.h, p.step_found ? "" : "  (no volume-fraction step)");
+          std::printf("%-30s %10.3f %10.3f %10.3f %12.3f %10.3f %10.3f %8s%s\n", dir.c_str(), p.w_phi, p.w_phi_err,
+                      p.w_shear, p.w_predicted, p.surface, p.h, p.h_source.c_str(),
+                      p.step_found ? ""
+                      : p.shear_found ? "  (no volume-fraction step: h = surface - w_shear)"
+                                      : "  (no volume-fraction step and no shear: h = surface)");
       }
     } catch (const InputError& e) {
       std::cout.flush();

@@ -36,7 +36,7 @@ struct ProfilesCli {
   double bin = 1.0;
   std::size_t blocks = 5;
   bool unsteady = false;
-  analysis::SteadyTest test;
+  SteadyTestOptions test;
 };
 
 nlohmann::json to_json(const std::string& dir, const std::string& csv, const analysis::Profiles& p) {
@@ -97,7 +97,8 @@ Command add_profiles(CLI::App& cmd) {
         const analysis::DumpReader dump(dir);  // first: says what the dump lacks
         std::string window_rule;
         if (!o.from && !o.to && !options->unsteady) {
-          const analysis::SteadyResult r = analysis::classify_run(dir, options->test);
+          const analysis::SteadyTest test = options->test.for_run(dir);
+          const analysis::SteadyResult r = analysis::classify_run(dir, test);
           if (r.cls != analysis::SteadyClass::steady)
             throw InputError(dir + ": the run never reached steady state (" + std::string(analysis::to_string(r.cls)) +
                              ": " + r.message +
@@ -105,7 +106,7 @@ Command add_profiles(CLI::App& cmd) {
                              "or pass --unsteady to average the whole flow");
           o.from = r.t0;
           o.to = r.t1;
-          window_rule = "steady window of the kinetic-energy test (" + options->test.describe() + ")";
+          window_rule = "steady window of the kinetic-energy test (" + test.describe() + ")";
         }
         o.bin = options->bin;
         o.blocks = options->blocks;

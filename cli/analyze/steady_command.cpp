@@ -2,7 +2,8 @@
 //   [--rest-energy E] [--blocks N] [--min-windows K] [--accel-ratio R] [--json]
 // Classifies each run (no_flow, steady, unstable, undetermined) from its
 // kinetic-energy series after the tilt (analysis/steady_state.hpp), prints
-// the class, the window, the statistics and the test with its thresholds,
+// the class, the window, the statistics and the test with its thresholds
+// (defaults: the run's scene.toml [steady], as run.until_steady used them),
 // and writes DIR/analysis/steady.csv (one row). An undetermined run (too
 // short, still relaxing) is not an error here: exit 0. Exit 2 on bad input.
 #include <nlohmann/json.hpp>
@@ -12,31 +13,60 @@
 #include <fstream>
 #include <iomanip>
 #include <iostream>
+#include <memory>
 #include <sstream>
 
 #include "analysis/steady_state.hpp"
 #include "cli/analyze/commands.hpp"
 #include "io/input_error.hpp"
+#include "io/scene_toml.hpp"
 
 namespace plugflow::analyze {
 
-// Shared with the other commands that classify runs (phase): the test's
-// options, with the defaults of analysis::SteadyTest.
-void add_steady_test_options(CLI::App& cmd, analysis::SteadyTest& test, const std::string& prefix) {
+// Shared with the other commands that classify runs (profiles, contacts,
+// phase): the test's options; defaults from each run's scene.toml [steady].
+void add_steady_test_options(CLI::App& cmd, SteadyTestOptions& o, const std::string& prefix) {
   const std::string p = "--" + prefix;
-  cmd.add_option(p + "window", test.window, "steady-state window, tau")->capture_default_str();
-  cmd.add_option(p + "sigmas", test.sigmas, "a trend is significant at this many standard errors")->capture_default_str();
-  cmd.add_option(p + "tolerance", test.tolerance, "relative change across a window that counts as none")
-      ->capture_default_str();
-  cmd.add_option(p + "rest-energy", test.rest_energy, "kinetic energy per grain below which grains are at rest, m g d")
-      ->capture_default_str();
-  cmd.add_option(p + "blocks", test.blocks, "blocks per window for the autocorrelation-safe errors")->capture_default_str();
-  cmd.add_option(p + "min-windows", test.min_windows, "flow shorter than this many windows is undetermined")
-      ->capture_default_str();
-  cmd.add_option(p + "accel-ratio", test.accel_ratio,
-                 "growth counts as slowing (not unstable) if the last window's slope is significantly below this "
-                 "times the window before's")
-      ->capture_default_str();
+  const analysis::SteadyTest d;
+  const auto dflt = [](const std::string& v) { return " (default: the run's scene.toml [steady] value, else " + v + ")"; };
+  const auto num = [](double v) {
+    std::ostringstream s;
+    s << v;
+    return s.str();
+  };
+  o.given = d;
+  o.window = cmd.add_option(p + "window", o.given.window, "steady-state window, tau" + dflt(num(d.window)));
+  o.sigmas = cmd.add_option(p + "sigmas", o.given.sigmas,
+                            "a trend is significant at this many standard errors" + dflt(num(d.sigmas)));
+  o.tolerance = cmd.add_option(p + "tolerance", o.given.tolerance,
+                               "relative change across a window that counts as none" + dflt(num(d.tolerance)));
+  o.rest_energy = cmd.add_option(p + "rest-energy", o.given.rest_energy,
+                                 "kinetic energy per grain below which grains are at rest, m g d" + dflt(num(d.rest_energy)));
+  o.blocks = cmd.add_option(p + "blocks", o.given.blocks,
+                            "blocks per window for the autocorrelation-safe errors" + dflt(num(d.blocks)));
+  o.min_windows = cmd.add_option(p + "min-windows", o.given.min_windows,
+                                 "flow shorter than this many windows is undetermined" + dflt(num(d.min_windows)));
+  o.accel_ratio = cmd.add_option(p + "accel-ratio", o.given.accel_ratio,
+                                 "growth counts as slowing (not unstable) if the last window's slope is significantly "
+                                 "below this times the window before's" +
+                                     dflt(num(d.accel_ratio)));
+}
+
+analysis::SteadyTest SteadyTestOptions::for_run(const std::string& dir) const {
+  analysis::SteadyTest t;
+  const std::filesystem::path scene_path = std::filesystem::path(dir) / "scene.toml";
+  if (std::filesystem::exists(scene_path)) {
+    t = analysis::steady_test_of(read_scene(scene_path.string()).scene);
+  }
+  const auto given_on_line = [](const CLI::Option* opt) { return opt != nullptr && opt->count() > 0; };
+  if (given_on_line(window)) t.window = given.window;
+  if (given_on_line(sigmas)) t.sigmas = given.sigmas;
+  if (given_on_line(tolerance)) t.tolerance = given.tolerance;
+  if (given_on_line(rest_energy)) t.rest_energy = given.rest_energy;
+  if (given_on_line(blocks)) t.blocks = given.blocks;
+  if (given_on_line(min_windows)) t.min_windows = given.min_windows;
+  if (given_on_line(accel_ratio)) t.accel_ratio = given.accel_ratio;
+  return t;
 }
 
 namespace {
@@ -113,15 +143,16 @@ void print_text(const std::string& dir, const analysis::SteadyResult& r) {
 }  // namespace
 
 Command add_steady(CLI::App& cmd) {
-  auto test = std::make_shared<analysis::SteadyTest>();
-  add_steady_test_options(cmd, *test);
-  return [test](const CommonOptions& common) {
+  auto options = std::make_shared<SteadyTestOptions>();
+  add_steady_test_options(cmd, *options);
+  return [options](const CommonOptions& common) {
     try {
       nlohmann::json runs = nlohmann::json::array();
       for (const std::string& dir : common.dirs) {
-        const analysis::SteadyResult r = analysis::classify_run(dir, *test);
-        write_csv(dir, r, *test);
-        if (common.json) runs.push_back(to_json(dir, r, *test));
+        const analysis::SteadyTest test = options->for_run(dir);
+        const analysis::SteadyResult r = analysis::classify_run(dir, test);
+        write_csv(dir, r, test);
+        if (common.json) runs.push_back(to_json(dir, r, test));
         else print_text(dir, r);
       }
       if (common.json) {
