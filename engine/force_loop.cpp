@@ -16,8 +16,9 @@ constexpr std::size_t kBlock = 512;  // grains per reduction block
 
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
-  std::vector<EnergyTally> partial;               // per block
-  std::vector<std::vector<ContactEnd>> ended;     // per block
+  std::vector<EnergyTally> partial;            // per block
+  std::vector<std::vector<ContactEnd>> ended;  // per block
+  std::vector<double> dx, dy, dz, dax, day, daz;  // per grain: trapezoid displacements (pass 2 -> 3)
 };
 
 struct Laws {
@@ -26,14 +27,18 @@ struct Laws {
   double kt, gamma_t, mu, reach;
 };
 
-// Two passes over fixed blocks of kBlock grains (so that sums never depend
+// Three passes over fixed blocks of kBlock grains (so that no sum depends
 // on the thread count):
-//  1. pairs: each pair once, by its owner, in the a -> b orientation
-//     (a = smaller id); it advances the history, logs contact ends and
-//     measures energies, and leaves the force parts in list.forces.
-//  2. gather: each mobile grain sums the parts of its pairs in neighbour-id
-//     order (sign +1 where it is a), writes its own force and torque, and
-//     books the work of each part for the energy budget.
+//  1. pairs: each pair once, in the a -> b orientation (a = smaller id), in
+//     branch-free loops that vectorise: geometry, cohesion, normal and
+//     tangential forces, the history, the pair force F_ab on a and the
+//     torque direction n x ft; then a scalar pass logs contact begins and
+//     ends and measures energies.
+//  2. grains: each mobile grain sums F_ab (sign +1 where it is a) and
+//     -R n x ft over its pairs in neighbour-id order, writes its own force
+//     and torque, and its trapezoid displacements dx, dtheta for pass 3.
+//  3. pairs again: the work of each force part for the energy budget,
+//     F_part . (dx_a - dx_b) (the sum over grains of F_i . dx_i, pair by pair).
 template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial>
 EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in,
                          const ForceRequest& req, ForceScratch& scratch) {
@@ -49,6 +54,7 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   const double dt = req.dt;
   const bool setup = !req.advance_history;
   const bool advance = req.advance_history;
+  const double gravity[3] = {req.gravity[0], req.gravity[1], req.gravity[2]};
   const std::size_t n = g.size();
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
   scratch.partial.assign(blocks, EnergyTally{});
@@ -56,6 +62,12 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
     if (scratch.ended.size() < blocks) scratch.ended.resize(blocks);
     for (std::size_t b = 0; b < blocks; ++b) scratch.ended[b].clear();
   }
+  scratch.dx.resize(n);
+  scratch.dy.resize(n);
+  scratch.dz.resize(n);
+  scratch.dax.resize(n);
+  scratch.day.resize(n);
+  scratch.daz.resize(n);
   PairForces& pf = list.forces;
   if constexpr (kVirial) {
     pf.dx.resize(list.pair_count());
@@ -106,17 +118,30 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
   double* __restrict pftx = pf.ftx.data();
   double* __restrict pfty = pf.fty.data();
   double* __restrict pftz = pf.ftz.data();
+  double* __restrict pFx = pf.fx.data();
+  double* __restrict pFy = pf.fy.data();
+  double* __restrict pFz = pf.fz.data();
+  double* __restrict pTx = pf.tx.data();
+  double* __restrict pTy = pf.ty.data();
+  double* __restrict pTz = pf.tz.data();
   double* __restrict pdx = kVirial ? pf.dx.data() : nullptr;
   double* __restrict pdy = kVirial ? pf.dy.data() : nullptr;
   double* __restrict pdz = kVirial ? pf.dz.data() : nullptr;
+  double* __restrict sdx = scratch.dx.data();
+  double* __restrict sdy = scratch.dy.data();
+  double* __restrict sdz = scratch.dz.data();
+  double* __restrict sax = scratch.dax.data();
+  double* __restrict say = scratch.day.data();
+  double* __restrict saz = scratch.daz.data();
 
 #pragma omp parallel if (n > parallel_threshold())
   {
 #pragma omp for schedule(dynamic, 1)
     for (std::size_t b = 0; b < blocks; ++b) {
       const std::size_t p0 = poff[b * kBlock], p1 = poff[std::min(n, (b + 1) * kBlock)];
-      // 1a. Geometry of every pair of the block, branch-free (vectorised).
-#pragma omp simd
+      // 1a. Geometry of every pair of the block.
+      double max_overlap = 0.0;
+#pragma omp simd reduction(max : max_overlap)
       for (std::size_t p = p0; p < p1; ++p) {
         const std::uint32_t a = pa[p], bb = pb[p];
         const double dx = box.image_near_x(px[a] - px[bb]);
@@ -133,6 +158,7 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
         const double overlap = radsum - r;
         povl[p] = overlap;
         st[p] = rsq >= interact * interact ? 0 : (overlap > 0.0 ? 2 : 1);
+        max_overlap = overlap > max_overlap ? overlap : max_overlap;
         if constexpr (kVirial) {
           pdx[p] = dx;
           pdy[p] = dy;
@@ -144,10 +170,10 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
         for (std::size_t p = p0; p < p1; ++p)
           fcp[p] = st[p] != 0 && cohesion.in_range(povl[p]) ? cohesion.force(povl[p]) : 0.0;
       }
-      // 1c. Normal and tangential forces and the history of every pair,
-      //     branch-free (vectorised); pairs that do not touch get u = 0.
+      // 1c. Normal and tangential forces, the history, F_ab and n x ft of
+      //     every pair; pairs that do not touch get u = 0 and only cohesion.
       auto forces_and_history = [&](auto kAdvance) {
-  #pragma omp simd
+#pragma omp simd
         for (std::size_t p = p0; p < p1; ++p) {
           const std::uint32_t a = pa[p], bb = pb[p];
           const double nx = pnx[p], ny = pny[p], nz = pnz[p];
@@ -175,24 +201,35 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
           hux[p] = touching ? u0 : 0.0;
           huy[p] = touching ? u1 : 0.0;
           huz[p] = touching ? u2 : 0.0;
-          fsp[p] = f_spring;
-          fdp[p] = f_damp;
+          const double fs = touching ? f_spring : 0.0, fd = touching ? f_damp : 0.0;
+          ft0 = touching ? ft0 : 0.0;
+          ft1 = touching ? ft1 : 0.0;
+          ft2 = touching ? ft2 : 0.0;
+          fsp[p] = fs;
+          fdp[p] = fd;
           pftx[p] = ft0;
           pfty[p] = ft1;
           pftz[p] = ft2;
+          const double fn = fs + fd + f_coh;  // f_coh is 0 out of reach
+          pFx[p] = fn * nx + ft0;
+          pFy[p] = fn * ny + ft1;
+          pFz[p] = fn * nz + ft2;
+          pTx[p] = ny * ft2 - nz * ft1;
+          pTy[p] = nz * ft0 - nx * ft2;
+          pTz[p] = nx * ft1 - ny * ft0;
         }
       };
       if (advance) forces_and_history(std::true_type{});
       else forces_and_history(std::false_type{});
-      // 1d. Contact begin and end (rare), measurements, in pair order.
+      // 1d. Contact begin and end (rare) and measurements, in pair order.
       EnergyTally t;
+      t.max_overlap = max_overlap;
       std::vector<ContactEnd>* ended = req.ended ? &scratch.ended[b] : nullptr;
       for (std::size_t p = p0; p < p1; ++p) {
         const std::uint8_t state = st[p];
-        const double overlap = povl[p];
         bool engaged = state == 2;
         if constexpr (Cohesion::enabled)
-          engaged = engaged || (cohesive_contacts && state == 1 && cohesion.in_range(overlap));
+          engaged = engaged || (cohesive_contacts && state == 1 && cohesion.in_range(povl[p]));
         if (engaged != (hbegin[p] >= 0)) {
           const std::uint32_t a = pa[p], bb = pb[p];
           double height;
@@ -204,7 +241,7 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
             const double radsum = prad[a] + prad[bb];
             height = pz[bb] + (prad[bb] - 0.5 * (radsum - r)) * dz / r;
           } else {
-            height = pz[bb] + prad[bb] * pnz[p] - 0.5 * overlap * pnz[p];
+            height = pz[bb] + prad[bb] * pnz[p] - 0.5 * povl[p] * pnz[p];
           }
           if (engaged) {
             hbegin[p] = req.step;
@@ -214,11 +251,11 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
             hbegin[p] = -1;
           }
         }
-        if constexpr (Cohesion::enabled)
-          if (kMeasure && state != 0 && cohesion.in_range(overlap)) t.energy_cohesion += cohesion.energy(overlap);
-        if (state == 2) {
-          if (overlap > t.max_overlap) t.max_overlap = overlap;
-          if constexpr (kMeasure) {
+        if constexpr (kMeasure) {
+          const double overlap = povl[p];
+          if constexpr (Cohesion::enabled)
+            if (state != 0 && cohesion.in_range(overlap)) t.energy_cohesion += cohesion.energy(overlap);
+          if (state == 2) {
             ++t.contacts;
             t.energy_normal_spring += normal.energy(overlap);
             const double u[3] = {hux[p], huy[p], huz[p]};
@@ -229,103 +266,103 @@ EnergyTally force_kernel(GrainStore& g, NeighbourList& list, const Box& box, con
       scratch.partial[b] = t;
     }
 
+    // 2. Each grain's force and torque, and its trapezoid displacements.
 #pragma omp for schedule(dynamic, 1)
     for (std::size_t b = 0; b < blocks; ++b) {
-      EnergyTally t;
+      double work_gravity = 0.0, pending = 0.0, telescoping = 0.0;
       const std::size_t end = std::min(n, (b + 1) * kBlock);
       for (std::size_t i = b * kBlock; i < end; ++i) {
         if constexpr (kVirial) for (int k = 0; k < 9; ++k) virial[9 * i + k] = 0.0;
         if (pfrozen[i]) {
           pfx[i] = pfy[i] = pfz[i] = 0.0;
           ptx_[i] = pty_[i] = ptz_[i] = 0.0;
+          sdx[i] = sdy[i] = sdz[i] = sax[i] = say[i] = saz[i] = 0.0;
           continue;
         }
-        const double vxi = pvx[i], vyi = pvy[i], vzi = pvz[i];
-        const double wxi = pwx[i], wyi = pwy[i], wzi = pwz[i];
-        const double ri = prad[i], mi = pmass[i];
-        double spring[3] = {0, 0, 0}, damping[3] = {0, 0, 0}, cohesive[3] = {0, 0, 0};
-        double friction[3] = {0, 0, 0}, torque[3] = {0, 0, 0};
+        double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
         for (std::size_t s = soff[i]; s < soff[i + 1]; ++s) {
           const std::uint32_t slot = spair[s];
           const std::uint32_t p = slot & ~NeighbourList::kSlotIsB;
-          const std::uint8_t state = st[p];
-          if (state == 0) continue;
           const double sign = (slot & NeighbourList::kSlotIsB) ? -1.0 : 1.0;
-          const double nx = pnx[p], ny = pny[p], nz = pnz[p];
-          const double f_coh = fcp[p];
-          if constexpr (Cohesion::enabled) {
-            cohesive[0] += sign * (f_coh * nx);
-            cohesive[1] += sign * (f_coh * ny);
-            cohesive[2] += sign * (f_coh * nz);
-          }
-          double fab[3] = {f_coh * nx, f_coh * ny, f_coh * nz};
-          if (state == 2) {
-            const double f_spring = fsp[p], f_damp = fdp[p];
-            const double ft[3] = {pftx[p], pfty[p], pftz[p]};
-            spring[0] += sign * f_spring * nx;
-            spring[1] += sign * f_spring * ny;
-            spring[2] += sign * f_spring * nz;
-            damping[0] += sign * f_damp * nx;
-            damping[1] += sign * f_damp * ny;
-            damping[2] += sign * f_damp * nz;
-            friction[0] += sign * ft[0];
-            friction[1] += sign * ft[1];
-            friction[2] += sign * ft[2];
-            torque[0] -= ri * (ny * ft[2] - nz * ft[1]);
-            torque[1] -= ri * (nz * ft[0] - nx * ft[2]);
-            torque[2] -= ri * (nx * ft[1] - ny * ft[0]);
-            const double fn = f_spring + f_damp;
-            fab[0] += fn * nx + ft[0];
-            fab[1] += fn * ny + ft[1];
-            fab[2] += fn * nz + ft[2];
-          }
+          fx += sign * pFx[p];
+          fy += sign * pFy[p];
+          fz += sign * pFz[p];
+          tx += pTx[p];
+          ty += pTy[p];
+          tz += pTz[p];
           if constexpr (kVirial) {
             // r_ij (x) F_ij = r_ab (x) F_ab: each grain holds half of each pair.
             const double d[3] = {pdx[p], pdy[p], pdz[p]};
+            const double f[3] = {pFx[p], pFy[p], pFz[p]};
             for (int a = 0; a < 3; ++a)
-              for (int c = 0; c < 3; ++c) virial[9 * i + 3 * a + c] += 0.5 * d[a] * fab[c];
+              for (int c = 0; c < 3; ++c) virial[9 * i + 3 * a + c] += 0.5 * d[a] * f[c];
           }
         }
-
-        const double gx = mi * req.gravity[0], gy = mi * req.gravity[1], gz = mi * req.gravity[2];
-        const double fx = spring[0] + damping[0] + cohesive[0] + friction[0] + gx;
-        const double fy = spring[1] + damping[1] + cohesive[1] + friction[1] + gy;
-        const double fz = spring[2] + damping[2] + cohesive[2] + friction[2] + gz;
+        const double mi = pmass[i], ri = prad[i];
+        const double gx = mi * gravity[0], gy = mi * gravity[1], gz = mi * gravity[2];
+        fx += gx;
+        fy += gy;
+        fz += gz;
+        tx *= -ri;  // torque -R_i n x ft on both grains of a pair
+        ty *= -ri;
+        tz *= -ri;
         pfx[i] = fx;
         pfy[i] = fy;
         pfz[i] = fz;
-        ptx_[i] = torque[0];
-        pty_[i] = torque[1];
-        ptz_[i] = torque[2];
+        ptx_[i] = tx;
+        pty_[i] = ty;
+        ptz_[i] = tz;
 
-        // Energy budget: work of each part over the trapezoid halves that meet at
-        // this evaluation, 1/2 F_k . (dx_{k-1} + dx_k) with dx_k = dt v_{k+1/2}.
-        // Before the first step only the half ahead counts, and v is v_0.
-        const double inertia = 0.4 * mi * ri * ri;
+        // Energy budget: work over the trapezoid halves that meet at this
+        // evaluation, 1/2 F_k . (dx_{k-1} + dx_k) with dx_k = dt v_{k+1/2};
+        // before the first step only the half ahead counts, and v is v_0.
+        const double vxi = pvx[i], vyi = pvy[i], vzi = pvz[i];
+        const double wxi = pwx[i], wyi = pwy[i], wzi = pwz[i];
+        const double inv_m = 1.0 / mi, inv_i = 1.0 / (0.4 * mi * ri * ri);
         const double half = setup ? 0.5 : 1.0;
-        const double dxw = half * (dt * vxi + dt * dt / (2 * mi) * fx);
-        const double dyw = half * (dt * vyi + dt * dt / (2 * mi) * fy);
-        const double dzw = half * (dt * vzi + dt * dt / (2 * mi) * fz);
-        const double dax = half * (dt * wxi + dt * dt / (2 * inertia) * torque[0]);
-        const double day = half * (dt * wyi + dt * dt / (2 * inertia) * torque[1]);
-        const double daz = half * (dt * wzi + dt * dt / (2 * inertia) * torque[2]);
-        t.work_gravity += gx * dxw + gy * dyw + gz * dzw;
-        t.work_normal_spring += spring[0] * dxw + spring[1] * dyw + spring[2] * dzw;
-        t.work_normal_damping += damping[0] * dxw + damping[1] * dyw + damping[2] * dzw;
-        t.work_tangential += friction[0] * dxw + friction[1] * dyw + friction[2] * dzw + torque[0] * dax +
-                             torque[1] * day + torque[2] * daz;
-        if constexpr (Cohesion::enabled)
-          t.work_cohesion += cohesive[0] * dxw + cohesive[1] * dyw + cohesive[2] * dzw;
+        const double cm = 0.5 * dt * dt * inv_m, ci = 0.5 * dt * dt * inv_i;
+        const double dxw = half * (dt * vxi + cm * fx), dyw = half * (dt * vyi + cm * fy),
+                     dzw = half * (dt * vzi + cm * fz);
+        sdx[i] = dxw;
+        sdy[i] = dyw;
+        sdz[i] = dzw;
+        sax[i] = half * (dt * wxi + ci * tx);
+        say[i] = half * (dt * wyi + ci * ty);
+        saz[i] = half * (dt * wzi + ci * tz);
+        work_gravity += gx * dxw + gy * dyw + gz * dzw;
         const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
-        t.pending += 0.5 * (fx * (dt * vxi + next * dt * dt / mi * fx) + fy * (dt * vyi + next * dt * dt / mi * fy) +
-                            fz * (dt * vzi + next * dt * dt / mi * fz)) +
-                     0.5 * (torque[0] * (dt * wxi + next * dt * dt / inertia * torque[0]) +
-                            torque[1] * (dt * wyi + next * dt * dt / inertia * torque[1]) +
-                            torque[2] * (dt * wzi + next * dt * dt / inertia * torque[2]));
-        t.telescoping += dt * dt / (8 * mi) * (fx * fx + fy * fy + fz * fz) +
-                         dt * dt / (8 * inertia) * (torque[0] * torque[0] + torque[1] * torque[1] + torque[2] * torque[2]);
+        const double nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
+        pending += 0.5 * (fx * (dt * vxi + nm * fx) + fy * (dt * vyi + nm * fy) + fz * (dt * vzi + nm * fz)) +
+                   0.5 * (tx * (dt * wxi + ni * tx) + ty * (dt * wyi + ni * ty) + tz * (dt * wzi + ni * tz));
+        telescoping += 0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
       }
-      scratch.partial[b].add(t);  // the work fields; pass 1 filled the others
+      scratch.partial[b].work_gravity = work_gravity;
+      scratch.partial[b].pending = pending;
+      scratch.partial[b].telescoping = telescoping;
+    }
+
+    // 3. The work of each contact force part, pair by pair.
+#pragma omp for schedule(dynamic, 1)
+    for (std::size_t b = 0; b < blocks; ++b) {
+      const std::size_t p0 = poff[b * kBlock], p1 = poff[std::min(n, (b + 1) * kBlock)];
+      double w_spring = 0.0, w_damp = 0.0, w_coh = 0.0, w_tan = 0.0;
+#pragma omp simd reduction(+ : w_spring, w_damp, w_coh, w_tan)
+      for (std::size_t p = p0; p < p1; ++p) {
+        const std::uint32_t a = pa[p], bb = pb[p];
+        const double ddx = sdx[a] - sdx[bb], ddy = sdy[a] - sdy[bb], ddz = sdz[a] - sdz[bb];
+        const double along = pnx[p] * ddx + pny[p] * ddy + pnz[p] * ddz;
+        w_spring += fsp[p] * along;
+        w_damp += fdp[p] * along;
+        if constexpr (Cohesion::enabled) w_coh += fcp[p] * along;
+        // Torque -R (n x ft) on each grain: its work -(n x ft) . (R_a dth_a + R_b dth_b).
+        const double ra = prad[a], rb = prad[bb];
+        const double rx = ra * sax[a] + rb * sax[bb], ry = ra * say[a] + rb * say[bb], rz = ra * saz[a] + rb * saz[bb];
+        w_tan += pftx[p] * ddx + pfty[p] * ddy + pftz[p] * ddz - (pTx[p] * rx + pTy[p] * ry + pTz[p] * rz);
+      }
+      scratch.partial[b].work_normal_spring = w_spring;
+      scratch.partial[b].work_normal_damping = w_damp;
+      scratch.partial[b].work_cohesion = w_coh;
+      scratch.partial[b].work_tangential = w_tan;
     }
   }
 

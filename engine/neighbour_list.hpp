@@ -38,6 +38,8 @@ struct PairForces {
   std::vector<double> f_spring, f_damp, f_cohesion;  // scalars along n
   std::vector<double> nx, ny, nz;                    // unit normal, a from b
   std::vector<double> ftx, fty, ftz;                 // tangential force on a
+  std::vector<double> fx, fy, fz;                    // the whole pair force on a: (fs + fd + fc) n + ft
+  std::vector<double> tx, ty, tz;                    // n x ft (each grain's torque is -R n x ft)
   std::vector<double> overlap;                       // radsum - |r_ab| (in reach)
   std::vector<double> dx, dy, dz;                    // r_ab, only for the virial
   void resize(std::size_t pairs);
