@@ -1,32 +1,61 @@
 #!/usr/bin/env bash
-# plugflow against LAMMPS (gran/hooke/history, the same law at A = 0) on the
-# same chute state, side by side: grain-steps per second with 1 and 2
-# threads / MPI ranks, alternating runs, and the final kinetic energies.
+# plugflow against LAMMPS (pair_style gran/hooke/history, the same law at
+# A = 0) on the same chute state, side by side: grain-steps per second with 1
+# and 2 threads / MPI ranks, alternating runs, median of PAIRS pairs, the
+# ratio plugflow / LAMMPS, and the final kinetic energies of both.
 #
-#   bench/vs_lammps.sh RUN_DIR [STEPS] [ANGLE_DEG] [PAIRS]
+#   bench/vs_lammps.sh STATE [STEPS] [PAIRS]
 #
-# RUN_DIR is a finished plugflow run (e.g. out/demo after tools/quickstart);
-# its last frame is the starting state of both codes. Results are printed
-# and written to bench/results/vs_lammps_<name>.txt with the machine.
+# STATE is a LAMMPS data file (atom_style sphere, frozen grains type 2), e.g.
+# from bench/make_chute_state.sh 42000 /tmp/plugflow_bench_states/chute_42000.data,
+# or a plugflow run directory, whose newest checkpoint is exported with
+# `plugflow export-lammps`. STEPS default 20000, PAIRS default 3.
+# ANGLE=24 (degrees) and PLUGFLOW=path/to/plugflow in the environment.
+#
+# Both codes: kn 2e5, kt 2/7 kn, gamma_n 50, gamma_t 0 (LAMMPS dampflag 0),
+# mu 0.5, dt 1e-4, skin 0.1 (LAMMPS neighbor 0.1 bin, every step with
+# check), frozen type 2 (fix freeze; no base-base pairs), nve/sphere, gravity
+# 1 along (sin, 0, -cos), newton off, comm_modify vel yes; plugflow writes no
+# dump frames, checkpoints or contact log. LAMMPS with 2 ranks: processors
+# 2 1 1 (the box split in x, both ranks get work), OMP_NUM_THREADS=1, and
+# mpi_yield_when_idle 1 (ranks yield while waiting, as plugflow's threads do).
+# grain-steps/s counts mobile grains over the time loop (plugflow's "done:
+# N steps in T s", LAMMPS's "Loop time"); the wall time of the whole process (reading
+# the file, setup) is given beside it. KE = translational + rotational of
+# the mobile grains at the last step.
+# Prints the table and writes it to bench/results/vs_lammps_<state>.txt with
+# the machine.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-run=$(cd "$1" && pwd)
+plugflow=${PLUGFLOW:-$root/build/plugflow}
+state=${1:?usage: vs_lammps.sh STATE.data|RUN_DIR [STEPS] [PAIRS]}
 steps=${2:-20000}
-angle=${3:-24}
-pairs=${4:-3}
+pairs=${3:-3}
+angle=${ANGLE:-24}
+# OpenMP threads sleep when they wait (spinning threads on a shared 2-core
+# machine made 2 threads 7x slower than 1); export OMP_WAIT_POLICY=ACTIVE to
+# measure spinning.
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
+thermo=$(( steps / 10 > 0 ? steps / 10 : 1 ))
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-/usr/bin/python3 "$root/bench/dump_to_lammps.py" "$run/dump.h5" "$work/start.data"
-sin=$(/usr/bin/python3 -c "import math; print(repr(math.sin(math.radians($angle))))")
-cos=$(/usr/bin/python3 -c "import math; print(repr(math.cos(math.radians($angle))))")
-cat > "$work/in.lmp" <<LMP
+if [[ -d $state ]]; then
+  "$plugflow" export-lammps "$state" -o "$work/start.data"
+  name=$(basename "$(cd "$state" && pwd)")
+else
+  cp "$state" "$work/start.data"
+  name=$(basename "$state" .data)
+fi
+read -r sin cos < <(/usr/bin/python3 -c "import math; t = math.radians($angle); print(repr(math.sin(t)), repr(math.cos(t)))")
+lammps_input() {  # $1: processors line
+  cat <<LMP
 units lj
 atom_style sphere
 dimension 3
 boundary p p f
 comm_modify vel yes
 newton off
-processors * 1 1
+$1
 read_data start.data
 neighbor 0.1 bin
 neigh_modify delay 0 every 1 check yes exclude type 2 2
@@ -41,43 +70,96 @@ timestep 1e-4
 compute ke mobile ke
 compute rke mobile erotate/sphere
 thermo_style custom step c_ke c_rke
-thermo_modify norm no
-thermo $steps
+thermo_modify norm no format float %.10g
+thermo $thermo
 run $steps
 LMP
+}
+lammps_input "" > "$work/in_1.lmp"
+lammps_input "processors 2 1 1" > "$work/in_2.lmp"
 cat > "$work/scene.toml" <<TOML
 [initial]
 lammps_data = "start.data"
 frozen_types = [2]
 [gravity]
 angle_deg = $angle
+g = 1.0
+[contact]
+kn = 200000.0
+kt = 57142.857142857145
+gamma_n = 50.0
+gamma_t = 0.0
+mu = 0.5
+[cohesion]
+A = 0.0
+[neighbour]
+skin = 0.1
 [run]
+dt = 1e-4
 steps = $steps
 [output]
 dump_every = 0
-thermo_every = $steps
+thermo_every = $thermo
+checkpoint_every = 0
+checkpoint_minutes = 0
+[contacts]
+log = false
 TOML
-mobile=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && $2==1{n++} END{print n}' "$work/start.data")
-time_cmd() { local t0 t1; t0=$(date +%s.%N); "$@" > "$work/last.log" 2>&1; t1=$(date +%s.%N); echo "$t1 - $t0" | bc -l; }
-declare -A times
+total=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 {n++} END{print n}' "$work/start.data")
+mobile=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && $2==1 {n++} END{print n}' "$work/start.data")
+machine() {  # the machine, as '#' lines: where and when these numbers were measured
+  echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"
+  echo "# $(g++ --version | head -1); source tree $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet HEAD -- engine cli io 2>/dev/null || echo ' with local changes'); binary $plugflow: $("$plugflow" --version 2>/dev/null | head -1)"
+  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=$OMP_WAIT_POLICY"
+}
+load_before=$(cut -d' ' -f1-3 /proc/loadavg)
+now() { date +%s.%N; }
+calc() { awk "BEGIN { print $* }"; }  # arithmetic that takes 1e9 and 1.2e+03
+declare -A wall loop
+ke_pf=() ke_lmp=()
 for p in $(seq "$pairs"); do
   for threads in 1 2; do
-    times[plugflow_$threads]+=" $(OMP_NUM_THREADS=$threads time_cmd "$root/build/plugflow" run "$work/scene.toml" -o "$work/pf" --overwrite)"
-    ke_pf=$(/usr/bin/python3 -c "import h5py; f=h5py.File('$work/pf/dump.h5','r',swmr=True); o=f['observables']; print(o['kinetic_translational/value'][-1]+o['kinetic_rotational/value'][-1])")
-    times[lammps_$threads]+=" $(cd "$work" && time_cmd mpirun --allow-run-as-root -np $threads lmp -in in.lmp -log none)"
-    ke_lmp=$(awk -v s=$steps '$1==s && NF==3 {print $2+$3}' "$work/last.log" | tail -1)
+    t0=$(now)
+    OMP_NUM_THREADS=$threads "$plugflow" run "$work/scene.toml" -o "$work/pf" --overwrite --threads "$threads" > "$work/pf.out" 2>&1 \
+      || { cat "$work/pf.out" >&2; exit 1; }
+    t1=$(now)
+    wall[plugflow_$threads]+=" $(calc "$t1 - $t0")"
+    loop[plugflow_$threads]+=" $(sed -n 's/^done: [0-9]* steps in \([^ ]*\) s,.*/\1/p' "$work/pf/log.txt")"
+    ke_pf[$threads]=$(grep "^step $steps/$steps " "$work/pf/log.txt" | tail -1 | sed -E 's/.*  KE ([^ ]+) .*/\1/')
+    t0=$(now)
+    (cd "$work" && OMP_NUM_THREADS=1 mpirun --allow-run-as-root --mca mpi_yield_when_idle 1 -np "$threads" lmp -in "in_$threads.lmp" -log none > lmp.out 2>&1) \
+      || { cat "$work/lmp.out" >&2; exit 1; }
+    t1=$(now)
+    wall[lammps_$threads]+=" $(calc "$t1 - $t0")"
+    loop[lammps_$threads]+=" $(awk '/^Loop time of/ {print $4}' "$work/lmp.out" | tail -1)"
+    ke_lmp[$threads]=$(awk -v s="$steps" '$1 == s && NF == 3 {printf "%.10g", $2 + $3}' "$work/lmp.out" | tail -1)
+    echo "pair $p, $threads thread(s)/rank(s): plugflow loop $(echo "${loop[plugflow_$threads]}" | awk '{print $NF}') s, lammps $(echo "${loop[lammps_$threads]}" | awk '{print $NF}') s" >&2
   done
 done
 median() { tr ' ' '\n' | grep -v '^$' | sort -g | awk '{a[NR]=$1} END{print (NR%2)?a[(NR+1)/2]:(a[NR/2]+a[NR/2+1])/2}'; }
-out="$root/bench/results/vs_lammps_$(basename "$run").txt"
+spread() { tr ' ' '\n' | grep -v '^$' | sort -g | awk '{a[NR]=$1} END{printf "%.3g-%.3g", a[1], a[NR]}'; }
+out="$root/bench/results/vs_lammps_$name.txt"
 mkdir -p "$root/bench/results"
 {
-  echo "# plugflow vs LAMMPS $(date -u +%F) on $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores"
-  echo "# state: last frame of $run ($mobile mobile grains), $steps steps, theta = $angle, A = 0, dt = 1e-4, skin 0.1"
-  printf "%-10s %8s %14s %14s %8s\n" code threads "median s" "grain-steps/s" runs
-  for code in plugflow lammps; do for threads in 1 2; do
-    m=$(echo "${times[${code}_$threads]}" | median)
-    printf "%-10s %8d %14.3f %14.4g %8d\n" $code $threads "$m" "$(echo "$mobile * $steps / $m" | bc -l)" "$pairs"
+  machine
+  echo "# LAMMPS $(lmp -h | sed -n 's/.*Simulator - //p' | head -1), $(mpirun --version 2>&1 | head -1)"
+  echo "# state: $state ($total grains, $mobile mobile), $steps steps from it, theta = $angle, A = 0, dt = 1e-4, skin 0.1"
+  echo "# alternating runs (plugflow 1, lammps 1, plugflow 2, lammps 2) x $pairs; medians; grain-steps/s = mobile grains x steps / loop time"
+  printf "%-9s %7s %10s %14s %10s %14s %10s\n" code threads "loop s" "(min-max)" "wall s" "grain-steps/s" "ns/g-step"
+  declare -A rate_of
+  for threads in 1 2; do for code in plugflow lammps; do
+    m=$(echo "${loop[${code}_$threads]}" | median)
+    w=$(echo "${wall[${code}_$threads]}" | median)
+    rate_of[${code}_$threads]=$(calc "$mobile * $steps / $m")
+    printf "%-9s %7d %10.3f %14s %10.3f %14.4g %10.1f\n" "$code" "$threads" "$m" "($(echo "${loop[${code}_$threads]}" | spread))" "$w" \
+      "${rate_of[${code}_$threads]}" "$(calc "1e9 * $m / ($mobile * $steps)")"
   done; done
-  echo "# final KE (translational + rotational): plugflow $ke_pf ; lammps $ke_lmp"
+  for threads in 1 2; do
+    ratio=$(calc "${rate_of[plugflow_$threads]} / ${rate_of[lammps_$threads]}")
+    dke=$(calc "200 * (${ke_pf[$threads]} - ${ke_lmp[$threads]}) / (${ke_pf[$threads]} + ${ke_lmp[$threads]})")
+    printf "# %d thread(s)/rank(s): plugflow / LAMMPS = %.3f  | final KE plugflow %s, LAMMPS %s (%+.2f%%)\n" "$threads" "$ratio" \
+      "${ke_pf[$threads]}" "${ke_lmp[$threads]}" "$dke"
+  done
+  printf "# 2 vs 1 thread(s): plugflow %.2fx, LAMMPS %.2fx\n" "$(calc "${rate_of[plugflow_2]} / ${rate_of[plugflow_1]}")" \
+    "$(calc "${rate_of[lammps_2]} / ${rate_of[lammps_1]}")"
 } | tee "$out"

@@ -1,4 +1,4 @@
-add_library(plugflow_cli run_loop.cpp commands.cpp scene_checks.cpp signals.cpp steady_watch.cpp)
+add_library(plugflow_cli run_loop.cpp commands.cpp scene_checks.cpp signals.cpp steady_watch.cpp export_command.cpp)
 target_include_directories(plugflow_cli PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(plugflow_cli PUBLIC plugflow_io plugflow_analysis)
 

@@ -15,4 +15,12 @@ int run_command(const RunOptions& options);
 int check_command(const std::string& scene_path, bool force);
 int resume_command(const std::string& run_dir, int threads);
 
+struct ExportOptions {
+  std::string run_dir, out_file;
+  std::string frame = "checkpoint";  // or "last": the last complete dump frame
+};
+
+// A run's state as a LAMMPS data file (cli/export_command.cpp).
+int export_lammps_command(const ExportOptions& options);
+
 }  // namespace plugflow

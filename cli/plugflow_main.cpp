@@ -33,6 +33,13 @@ int main(int argc, char** argv) {
   check_cmd->add_option("scene", check_scene, "scene file (TOML)")->required();
   check_cmd->add_flag("--force", check_force, "exit 0 even if dt is above the stability limit");
 
+  plugflow::ExportOptions export_options;
+  auto* export_cmd = app.add_subcommand("export-lammps", "write a run's state as a LAMMPS data file (atom_style sphere)");
+  export_cmd->add_option("dir", export_options.run_dir, "run directory")->required();
+  export_cmd->add_option("-o,--output", export_options.out_file, "data file to write")->required();
+  export_cmd->add_option("--frame", export_options.frame,
+                         "checkpoint: the newest valid checkpoint (default); last: the last complete dump frame");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -42,5 +49,6 @@ int main(int argc, char** argv) {
   if (*run_cmd) return plugflow::run_command(run);
   if (*check_cmd) return plugflow::check_command(check_scene, check_force);
   if (*resume_cmd) return plugflow::resume_command(resume_dir, resume_threads);
+  if (*export_cmd) return plugflow::export_lammps_command(export_options);
   return 2;
 }

@@ -1,0 +1,103 @@
+#!/usr/bin/env bash
+# Peak resident memory per grain: plugflow on the 125000-grain slab (and on
+# the 5000-grain one, to separate the fixed part: code, libraries, OpenMP and
+# HDF5 buffers) against LAMMPS (1 rank, serial; gran/hooke/history with its
+# neighbour list and shear history) on the same data files and steps.
+#
+#   bench/memory.sh [STEPS]
+#
+# States from bench/make_chute_state.sh (cached in $STATES, default
+# /tmp/plugflow_bench_states). STEPS default 300. Peak RSS from
+# /usr/bin/time -v (apt-get install -y time). plugflow: 2 threads, no dump or
+# contact log; its end-of-run checkpoint (a copy of the state while it is
+# written) is part of its peak. B/grain over all grains (mobile and frozen);
+# "marginal" = (peak at 125000 - peak at 5000) / (grains difference).
+# Prints the table and writes it to bench/results/memory.txt with the machine.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+plugflow=${PLUGFLOW:-$root/build/plugflow}
+states=${STATES:-/tmp/plugflow_bench_states}
+steps=${1:-300}
+# OpenMP threads sleep when they wait (spinning threads on a shared 2-core
+# machine made 2 threads 7x slower than 1); export OMP_WAIT_POLICY=ACTIVE to
+# measure spinning.
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
+[[ -x /usr/bin/time ]] || { echo "memory.sh: needs /usr/bin/time (apt-get install -y time)" >&2; exit 2; }
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+machine() {  # the machine, as '#' lines: where and when these numbers were measured
+  echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"
+  echo "# $(g++ --version | head -1); source tree $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet HEAD -- engine cli io 2>/dev/null || echo ' with local changes'); binary $plugflow: $("$plugflow" --version 2>/dev/null | head -1)"
+  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=$OMP_WAIT_POLICY"
+}
+sizes=(5000 125000)
+for n in "${sizes[@]}"; do "$root/bench/make_chute_state.sh" "$n" "$states/chute_$n.data" > /dev/null; done
+calc() { awk "BEGIN { print $* }"; }  # arithmetic that takes 1e9 and 1.2e+03
+load_before=$(cut -d' ' -f1-3 /proc/loadavg)
+read -r sin cos < <(/usr/bin/python3 -c "import math; t = math.radians(24); print(repr(math.sin(t)), repr(math.cos(t)))")
+peak_kb() { sed -n 's/.*Maximum resident set size (kbytes): //p' "$1"; }
+declare -A rss grains
+for n in "${sizes[@]}"; do
+  data="$states/chute_$n.data"
+  grains[$n]=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 {t++} END{print t}' "$data")
+  cat > "$work/scene.toml" <<TOML
+[initial]
+lammps_data = "$data"
+frozen_types = [2]
+[gravity]
+angle_deg = 24.0
+[cohesion]
+A = 0.0
+[run]
+steps = $steps
+[output]
+dump_every = 0
+thermo_every = $steps
+checkpoint_every = 0
+checkpoint_minutes = 0
+TOML
+  OMP_NUM_THREADS=2 /usr/bin/time -v -o "$work/time_pf" "$plugflow" run "$work/scene.toml" -o "$work/pf" --overwrite --threads 2 \
+    > "$work/out" 2>&1 || { cat "$work/out" >&2; exit 1; }
+  rss[plugflow_$n]=$(peak_kb "$work/time_pf")
+  cat > "$work/in.lmp" <<LMP
+units lj
+atom_style sphere
+boundary p p f
+comm_modify vel yes
+newton off
+read_data $data
+neighbor 0.1 bin
+neigh_modify delay 0 every 1 check yes exclude type 2 2
+pair_style gran/hooke/history 200000 NULL 50 NULL 0.5 0
+pair_coeff * *
+group mobile type 1
+group base type 2
+fix 1 mobile nve/sphere
+fix 2 base freeze
+fix 3 mobile gravity 1.0 vector $sin 0 -$cos
+timestep 1e-4
+thermo $steps
+run $steps
+LMP
+  (cd "$work" && OMP_NUM_THREADS=1 /usr/bin/time -v -o time_lmp lmp -in in.lmp -log none > lmp.out 2>&1) \
+    || { cat "$work/lmp.out" >&2; exit 1; }
+  rss[lammps_$n]=$(peak_kb "$work/time_lmp")
+  echo "$n grains: plugflow ${rss[plugflow_$n]} kB, LAMMPS ${rss[lammps_$n]} kB" >&2
+done
+mkdir -p "$root/bench/results"
+out="$root/bench/results/memory.txt"
+{
+  machine
+  echo "# peak RSS (/usr/bin/time -v), $steps steps from bench/make_chute_state.sh states, A = 0; plugflow 2 threads, LAMMPS 1 rank (OMP_NUM_THREADS=1)"
+  printf "%-9s %8s %12s %10s %18s\n" code grains "peak MB" "B/grain" "marginal B/grain"
+  a=${sizes[0]} b=${sizes[1]}
+  for code in plugflow lammps; do
+    for n in "${sizes[@]}"; do
+      marginal="-"
+      [[ $n == "$b" ]] && marginal=$(printf "%.0f" "$(calc "1024 * (${rss[${code}_$b]} - ${rss[${code}_$a]}) / (${grains[$b]} - ${grains[$a]})")")
+      printf "%-9s %8d %12.1f %10.0f %18s\n" "$code" "${grains[$n]}" "$(calc "${rss[${code}_$n]} / 1024")" \
+        "$(calc "1024 * ${rss[${code}_$n]} / ${grains[$n]}")" "$marginal"
+    done
+  done
+  echo "# goal: plugflow under 400 B/grain on the 125000-grain slab"
+} | tee "$out"

@@ -1,0 +1,108 @@
+#!/usr/bin/env bash
+# Cost per grain-step against the number of grains, plugflow alone, with 2
+# threads and 1 thread: the neighbour search and the force loop are O(N), so
+# ns per grain-step should stay flat (within 20% of the smallest N's).
+#
+#   bench/scaling.sh [GRAIN_STEPS] [REPS] [wide|cut]
+#
+# States (bench/make_chute_state.sh, cached in $STATES, default
+# /tmp/plugflow_bench_states). wide (default): the same H = 100 slab at every
+# N, the box scaled (5224 grains in 10 x 5, 20896 in 20 x 10, 41792 in
+# 20 x 20, 125376 in 40 x 30), so each grain sees the same flow. cut: the
+# paper's 40 x 10 box with the pile taller (5000, 20000, 41792 grains: H
+# about 10, 43, 92) and 125000 in 40 x 30: a thin slab flows slower and
+# rebuilds its neighbour list less often, so cost per grain-step also
+# changes with H, not only with N.
+# Each run takes GRAIN_STEPS / N steps from the state (default 6e7 mobile
+# grain-steps, so every size does the same work), A = 0, theta 24, no dump,
+# checkpoint or contact log; REPS runs per size and thread count (default
+# 3), interleaved; median and min-max of ns per mobile grain-step over the
+# time loop (plugflow's "done: N steps in T s"; it includes the end-of-run checkpoint).
+# Prints the table and writes it to bench/results/scaling_<shape>.txt with the machine.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+plugflow=${PLUGFLOW:-$root/build/plugflow}
+states=${STATES:-/tmp/plugflow_bench_states}
+grain_steps=${1:-6e7}
+reps=${2:-3}
+shape=${3:-wide}
+# OpenMP threads sleep when they wait (spinning threads on a shared 2-core
+# machine made 2 threads 7x slower than 1); export OMP_WAIT_POLICY=ACTIVE to
+# measure spinning.
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
+sizes=(5000 20000 42000 125000)
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+machine() {  # the machine, as '#' lines: where and when these numbers were measured
+  echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"
+  echo "# $(g++ --version | head -1); source tree $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet HEAD -- engine cli io 2>/dev/null || echo ' with local changes'); binary $plugflow: $("$plugflow" --version 2>/dev/null | head -1)"
+  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=$OMP_WAIT_POLICY"
+}
+prefix=$([[ $shape == cut ]] && echo chute || echo wide)
+for n in "${sizes[@]}"; do "$root/bench/make_chute_state.sh" "$n" "$states/${prefix}_$n.data" "$shape" > /dev/null; done
+calc() { awk "BEGIN { print $* }"; }  # arithmetic that takes 1e9 and 1.2e+03
+load_before=$(cut -d' ' -f1-3 /proc/loadavg)
+declare -A ns mobile_of total_of steps_of
+for n in "${sizes[@]}"; do
+  data="$states/${prefix}_$n.data"
+  total_of[$n]=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 {t++} END{print t}' "$data")
+  mobile_of[$n]=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && $2==1 {m++} END{print m}' "$data")
+  steps_of[$n]=$(awk -v g="$grain_steps" -v m="${mobile_of[$n]}" 'BEGIN{s = int(g / m / 100 + 0.5) * 100; print (s < 100 ? 100 : s)}')
+  cat > "$work/scene_$n.toml" <<TOML
+[initial]
+lammps_data = "$data"
+frozen_types = [2]
+[gravity]
+angle_deg = 24.0
+[cohesion]
+A = 0.0
+[run]
+steps = ${steps_of[$n]}
+[output]
+dump_every = 0
+thermo_every = $(( steps_of[$n] / 10 ))
+checkpoint_every = 0
+checkpoint_minutes = 0
+TOML
+done
+for r in $(seq "$reps"); do
+  for n in "${sizes[@]}"; do
+    for threads in 2 1; do
+      OMP_NUM_THREADS=$threads "$plugflow" run "$work/scene_$n.toml" -o "$work/run" --overwrite --threads "$threads" > "$work/out" 2>&1 \
+        || { cat "$work/out" >&2; exit 1; }
+      s=${steps_of[$n]}
+      t=$(sed -n 's/^done: [0-9]* steps in \([^ ]*\) s,.*/\1/p' "$work/run/log.txt")
+      v=$(calc "1e9 * $t / ($s * ${mobile_of[$n]})")
+      ns[${n}_$threads]+=" $v"
+      printf "rep %d, %6d grains, %d thread(s): %.1f ns/grain-step\n" "$r" "$n" "$threads" "$v" >&2
+    done
+  done
+done
+median() { tr ' ' '\n' | grep -v '^$' | sort -g | awk '{a[NR]=$1} END{print (NR%2)?a[(NR+1)/2]:(a[NR/2]+a[NR/2+1])/2}'; }
+lo() { tr ' ' '\n' | grep -v '^$' | sort -g | head -1; }
+hi() { tr ' ' '\n' | grep -v '^$' | sort -g | tail -1; }
+mkdir -p "$root/bench/results"
+out="$root/bench/results/scaling_$shape.txt"
+{
+  machine
+  echo "# plugflow alone, A = 0, theta 24, dt 1e-4, skin 0.1, from bench/make_chute_state.sh states; $grain_steps mobile grain-steps per run, $reps runs each, interleaved"
+  if [[ $shape == wide ]]; then echo "# wide: the same H = 100 slab at every N, boxes 10 x 5, 20 x 10, 20 x 20, 40 x 30"
+  else echo "# cut: 40 x 10 box, pile cut to H about 10, 43, 92; 125000 in 40 x 30 (H 92)"; fi
+  printf "%8s %8s %7s %8s %12s %16s %12s %10s\n" grains mobile steps threads "ns/g-step" "(min-max)" "g-steps/s" "vs first"
+  for threads in 2 1; do
+    first=""
+    verdict="flat within 20%"
+    for n in "${sizes[@]}"; do
+      m=$(echo "${ns[${n}_$threads]}" | median)
+      [[ -z $first ]] && first=$m
+      rel=$(calc "$m / $first")
+      if [[ $(calc "($rel > 1.2 || $rel < 0.8) ? 1 : 0") == 1 ]]; then verdict="NOT flat within 20%"; fi
+      printf "%8d %8d %7d %8d %12.1f %16s %12.4g %10.3f\n" "${total_of[$n]}" "${mobile_of[$n]}" "${steps_of[$n]}" "$threads" "$m" \
+        "($(printf '%.1f-%.1f' "$(echo "${ns[${n}_$threads]}" | lo)" "$(echo "${ns[${n}_$threads]}" | hi)"))" "$(calc "1e9 / $m")" "$rel"
+    done
+    echo "# $threads thread(s): cost per grain-step $verdict of the ${sizes[0]}-grain value"
+  done
+  for n in "${sizes[@]}"; do
+    printf "# %6d grains: speed-up 2 threads / 1 thread %.2fx\n" "$n" "$(calc "$(echo "${ns[${n}_1]}" | median) / $(echo "${ns[${n}_2]}" | median)")"
+  done
+} | tee "$out"
