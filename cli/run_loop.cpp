@@ -53,6 +53,7 @@ RunLoop::RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, st
 void RunLoop::write_observables() {
   const Observables o = sim_.observe();
   dump_->write_observables(o);
+  sim_.check_energy(o);
   if (steady_) steady_->add(o.step, o.time, o.kinetic_translational + o.kinetic_rotational, sim_.grains.mobile_count());
 }
 

@@ -111,6 +111,31 @@ void Simulation::check_health(const EnergyTally& tally) const {
   }
 }
 
+void Simulation::check_energy(const Observables& row) {
+  if (!energy_reference) {
+    energy_reference = row;
+    return;
+  }
+  const Observables& ref = *energy_reference;
+  const double created = (row.work_normal_spring - ref.work_normal_spring) +
+                         (row.energy_normal_spring - ref.energy_normal_spring) +
+                         (row.work_cohesion - ref.work_cohesion) + (row.energy_cohesion - ref.energy_cohesion);
+  const double dissipated =
+      (row.dissipation_normal - ref.dissipation_normal) + (row.dissipation_friction - ref.dissipation_friction);
+  const double kinetic = row.kinetic_translational + row.kinetic_rotational;
+  const double scale = std::max({row.work_gravity - ref.work_gravity, dissipated, kinetic,
+                                 1e-3 * static_cast<double>(grains.mobile_count())});
+  if (!(created > kEnergyJumpFraction * scale)) return;
+  const double limit = collision_estimates(params, 1.0, settings.dt).stability_limit;
+  std::ostringstream why;
+  why << "energy jump: the contact springs created " << created << " m g d between step " << ref.step
+      << " and step " << row.step << " (t = " << row.time << " tau), " << created / scale
+      << " of the energy scale (gravity work, dissipation or kinetic energy; limit " << kEnergyJumpFraction
+      << "); dt = " << settings.dt << ", stability limit " << limit
+      << " as `plugflow check` predicts: the time step is too large for the contact law";
+  throw NumericalFailure(row.step, why.str());
+}
+
 Observables Simulation::observe() const {
   Observables o;
   o.step = step;

@@ -3,6 +3,7 @@
 // history, the contact law and the velocity-Verlet step, with the energy
 // budget and the numerical-failure checks. Knows no file format.
 #include <cstdint>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -72,7 +73,8 @@ class Simulation {
   EnergyTally last_tally;      // of the last force evaluation
   EnergyTally last_measured;   // of the last evaluation that measured energies and contacts
   std::vector<ContactEnd> ended_contacts;  // drained by the contact log
-  std::vector<double> initial_virial;      // per-grain virial of the evaluation in setup()
+  std::vector<double> initial_virial;
+  std::optional<Observables> energy_reference;  // first row seen by check_energy      // per-grain virial of the evaluation in setup()
 
   // Builds the list and evaluates the forces before the first step
   // (history not advanced). Call once on a fresh state.
@@ -87,6 +89,16 @@ class Simulation {
   void gravity_vector(double out[3]) const;
   double interaction_reach() const { return params.cohesion_reach(); }
   Observables observe() const;
+  // Energy-jump check on an observed row (the run loop calls it at each
+  // observables row): the conservative contact forces must not create
+  // energy, (W_spring + U_spring) + (W_cohesion + U_cohesion) stays constant
+  // up to O(dt^2) for a stable time step. Throws NumericalFailure when, since
+  // the first row this process observed, it grew by more than
+  // kEnergyJumpFraction of the energy scale: the larger of the work done by
+  // gravity, the energy dissipated, the kinetic energy and 1e-3 m g d per
+  // mobile grain. Stable steps stay below 1e-3 of it (bench/work_precision.sh).
+  void check_energy(const Observables& row);
+  static constexpr double kEnergyJumpFraction = 0.25;
 
  private:
   void rebuild();

@@ -88,13 +88,15 @@ TEST_CASE("cli: overlapping grains in an imported file are refused") {
 TEST_CASE("cli: a time step above the stability limit is refused with the limit, unless --force") {
   ScratchDir dir;
   const std::string scene = dir.file(
-      "fast.toml", "[initial]\nlammps_data = \"" + data_dir() + "/pair_head_on/data.lmp\"\n[gravity]\ng = 0\n[run]\nsteps = 20\ndt = 0.002\n");
+      "fast.toml", "[initial]\nlammps_data = \"" + data_dir() + "/pair_head_on/data.lmp\"\n[gravity]\ng = 0\n[run]\nsteps = 20\ndt = 0.0015\n");
   const CommandResult refused = run_plugflow("run " + scene + " -o " + (dir.path / "a").string());
   CHECK(refused.status == 2);
   CHECK(refused.output.find("run.dt") != std::string::npos);
   CHECK(refused.output.find("stability limit 0.000912") != std::string::npos);
+  // 1.6 x the limit still runs with --force; at 2.2 x this pair's collision
+  // creates energy and the energy-jump check stops it (test_energy_jump.cpp).
   const CommandResult forced = run_plugflow("run " + scene + " -o " + (dir.path / "b").string() + " --force");
-  CHECK(forced.status == 0);
+  CHECK_MESSAGE(forced.status == 0, forced.output);
 }
 
 TEST_CASE("cli: a run that blows up stops with status 3 and says when and why") {
