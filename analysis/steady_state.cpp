@@ -325,9 +325,10 @@ SteadyResult classify_steady(const std::vector<double>& time, const std::vector<
   return r;
 }
 
-void require_steady(const SteadyResult& r, const std::string& dir) {
+void require_steady(const SteadyResult& r, const std::string& dir, const std::string& hint) {
   if (r.cls == SteadyClass::steady) return;
-  throw InputError(dir + ": the run never reached steady state (" + r.message + ")");
+  throw InputError(dir + ": the run never reached steady state (" + to_string(r.cls) + ": " + r.message + ")" +
+                   (hint.empty() ? "" : "; " + hint));
 }
 
 RunSeries read_run_series(const std::string& dir) {

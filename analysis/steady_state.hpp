@@ -99,8 +99,9 @@ SteadyResult classify_steady(const std::vector<double>& time, const std::vector<
                              const SteadyTest& test);
 
 // Throws InputError "DIR: the run never reached steady state (...)" unless
-// r is steady; for commands that need steady flow (exit status 2).
-void require_steady(const SteadyResult& r, const std::string& dir);
+// r is steady; for commands that need steady flow (exit status 2). A
+// non-empty hint (what to do instead) ends the message.
+void require_steady(const SteadyResult& r, const std::string& dir, const std::string& hint = "");
 
 // From a run directory: DIR/dump.h5 observables (kinetic_translational +
 // kinetic_rotational over the mobile grains, rows after the tilt: the

@@ -91,11 +91,9 @@ Run sample_run(const std::string& dir, const std::string& label, const ContactsC
     run.window_rule = "--unsteady: the whole flow, from the tilt to the end of the run";
   } else {
     const analysis::SteadyResult r = analysis::classify_steady(series.time, series.kinetic_per_grain, cli.test.for_run(dir));
-    if (r.cls != analysis::SteadyClass::steady)
-      throw InputError(dir + ": the run never reached steady state (" + std::string(analysis::to_string(r.cls)) +
-                       ": " + r.message +
-                       "); contacts takes the steady window by default: give the window with --from/--to, or "
-                       "pass --unsteady to take the whole flow");
+    analysis::require_steady(r, dir,
+                             "contacts takes the steady window by default: give the window with --from/--to, or "
+                             "pass --unsteady to take the whole flow");
     run.options.from = r.t0;
     run.options.to = r.t1;
     run.window_rule = "steady window of the kinetic-energy test";

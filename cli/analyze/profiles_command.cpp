@@ -99,11 +99,9 @@ Command add_profiles(CLI::App& cmd) {
         if (!o.from && !o.to && !options->unsteady) {
           const analysis::SteadyTest test = options->test.for_run(dir);
           const analysis::SteadyResult r = analysis::classify_run(dir, test);
-          if (r.cls != analysis::SteadyClass::steady)
-            throw InputError(dir + ": the run never reached steady state (" + std::string(analysis::to_string(r.cls)) +
-                             ": " + r.message +
-                             "); profiles average the steady window by default: give the window with --from/--to, "
-                             "or pass --unsteady to average the whole flow");
+          analysis::require_steady(r, dir,
+                                   "profiles average the steady window by default: give the window with --from/--to, "
+                                   "or pass --unsteady to average the whole flow");
           o.from = r.t0;
           o.to = r.t1;
           window_rule = "steady window of the kinetic-energy test (" + test.describe() + ")";
