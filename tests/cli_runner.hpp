@@ -54,10 +54,13 @@ struct ScratchDir {
     std::error_code ec;
     std::filesystem::remove_all(path, ec);
   }
+  // Writes `text` to the file `name` in the folder; returns its path.
   std::string file(const std::string& name, const std::string& text) const {
     std::ofstream(path / name) << text;
     return (path / name).string();
   }
+  std::string path_of(const std::string& name) const { return (path / name).string(); }
+  std::string str() const { return path.string(); }
 };
 
 }  // namespace plugflow::testing

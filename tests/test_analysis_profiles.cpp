@@ -38,18 +38,7 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-struct Scratch {
-  fs::path path;
-  Scratch() {
-    path = fs::temp_directory_path() / ("plugflow_profiles_test_" + std::to_string(std::random_device{}()));
-    fs::create_directories(path);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  std::string str() const { return path.string(); }
-};
+using plugflow::testing::ScratchDir;
 
 void write_scene(const fs::path& dir, double angle_deg) {
   std::ofstream(dir / "scene.toml") << "[pile]\ncount = 100\n[gravity]\nangle_deg = " << angle_deg << "\ng = 1.0\n";
@@ -132,7 +121,7 @@ std::string slurp(const fs::path& p) {
 
 #ifdef PLUGFLOW_ANALYZE_BINARY
 using Run = plugflow::testing::CommandResult;
-Run run_analyze(const std::string& args, const Scratch&) { return plugflow::testing::run_analyze(args); }
+Run run_analyze(const std::string& args, const ScratchDir&) { return plugflow::testing::run_analyze(args); }
 #endif
 
 }  // namespace
@@ -167,7 +156,7 @@ TEST_CASE("analysis profiles: block averaging") {
 }
 
 TEST_CASE("analysis profiles: dump reader streams frames and observables") {
-  Scratch s;
+  ScratchDir s;
   write_lattice_dump(s.path);
   const an::DumpReader d(s.str());
   CHECK(d.n_grains() == static_cast<std::size_t>(kNx * kNy * (kLayers + 1)));
@@ -200,7 +189,7 @@ TEST_CASE("analysis profiles: dump reader streams frames and observables") {
 }
 
 TEST_CASE("analysis profiles: lattice gives phi, velocity, shear rate, temperature and stress") {
-  Scratch s;
+  ScratchDir s;
   write_lattice_dump(s.path);
   const an::DumpReader d(s.str());
   an::ProfileOptions o;
@@ -288,7 +277,7 @@ TEST_CASE("analysis profiles: lattice gives phi, velocity, shear rate, temperatu
 }
 
 TEST_CASE("analysis profiles: squeezed lattice has coordination 6 in the bulk") {
-  Scratch s;
+  ScratchDir s;
   write_scene(s.path, 0.0);
   const double a = 0.95;  // spacing < diameter: the 6 nearest neighbours overlap
   const int nx = 4, ny = 3, layers = 8;
@@ -319,7 +308,7 @@ TEST_CASE("analysis profiles: squeezed lattice has coordination 6 in the bulk") 
 }
 
 TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
-  Scratch s;
+  ScratchDir s;
   CHECK_THROWS_WITH_AS(an::DumpReader(s.str()), doctest::Contains("dump.h5"), InputError);
   std::ofstream(s.path / "dump.h5") << "not hdf5";
   CHECK_THROWS_WITH_AS(an::DumpReader(s.str()), doctest::Contains("not an HDF5 file"), InputError);
@@ -373,7 +362,7 @@ TEST_CASE("analysis profiles: bad input is an InputError, exit status 2") {
 #ifdef PLUGFLOW_ANALYZE_BINARY
   // a dump whose writer is still running (SWMR read, another process)
   {
-    Scratch live;
+    ScratchDir live;
     write_scene(live.path, 0.0);
     GrainStore g;
     for (int i = 0; i < 4; ++i) g.add(i + 1, i + 0.5, 0.5, 0.5, 0.5, 1.0, false);

@@ -57,17 +57,7 @@ SteadyResult classify(const Series& s, const SteadyTest& test = SteadyTest{}) {
   return classify_steady(s.t, s.e, test);
 }
 
-struct Scratch {
-  fs::path path;
-  Scratch() {
-    path = fs::temp_directory_path() / ("plugflow_steady_" + std::to_string(std::random_device{}()));
-    fs::create_directories(path);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using plugflow::testing::ScratchDir;
 
 // A run directory: scene.toml (pile scene) and dump.h5 with `frames` frames
 // of n grains (the first `frozen` frozen) moving with vx = frame velocity,
@@ -279,7 +269,7 @@ TEST_CASE("analysis steady: thresholds change the verdict as documented") {
 }
 
 TEST_CASE("analysis steady: a synthetic dump read back through the reader, steady and phase commands") {
-  Scratch dir;
+  ScratchDir dir;
   const Series ke = make(100.0, 0.05, [](double t) { return 0.5 * (1 - std::exp(-t / 5.0)); }, 0.005);
   const double t_tilt = 7.5;
   write_run(dir.path, ke, t_tilt, 22.0, 120, 20, 0.25);
@@ -335,7 +325,7 @@ TEST_CASE("analysis steady: a synthetic dump read back through the reader, stead
   CHECK(out.find("theta\\A") != std::string::npos);
 
   // Missing dump: exit 2 with the file named.
-  Scratch empty;
+  ScratchDir empty;
   CHECK(run_analyze("steady " + empty.path.string(), &out) == 2);
   CHECK(out.find("dump.h5") != std::string::npos);
 }
@@ -391,7 +381,7 @@ TEST_CASE("analysis steady: the commands take the run's [steady] thresholds unle
   // The scene of the run asks for a 10-tau window and 5 blocks, as the
   // engine's run.until_steady applied them (both through
   // analysis::steady_test_of).
-  Scratch dir;
+  ScratchDir dir;
   const Series ke = make(60.0, 0.05, [](double t) { return 0.5 * (1 - std::exp(-t / 3.0)); }, 0.005);
   write_run(dir.path, ke, 2.5, 22.0, 120, 20);
   plugflow::Scene scene = plugflow::read_scene((dir.path / "scene.toml").string()).scene;

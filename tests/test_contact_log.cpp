@@ -28,6 +28,7 @@
 #include "io/build_info.hpp"
 #include "io/contact_log_writer.hpp"
 #include "io/input_error.hpp"
+#include "cli_runner.hpp"
 
 namespace fs = std::filesystem;
 using plugflow::ContactEnd;
@@ -40,19 +41,7 @@ namespace {
 
 constexpr double kDt = 1e-4;
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::random_device rd;
-    path = fs::temp_directory_path() / ("plugflow_contact_log_test_" + std::to_string(rd()));
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  std::string file(const std::string& name) const { return (path / name).string(); }
-};
+using plugflow::testing::ScratchDir;
 
 // Row r of every test log (salt: a different log). Heights are awkward
 // doubles (negative zero, subnormals, NaN payloads) to catch any conversion.
@@ -166,14 +155,14 @@ for spec in sys.argv[1:]:
 print("h5py ok")
 )PY";
 
-int run_h5py_check(const TempDir& dir, const std::vector<std::string>& specs) {
-  const std::string script = dir.file("check_log.py");
+int run_h5py_check(const ScratchDir& dir, const std::vector<std::string>& specs) {
+  const std::string script = dir.path_of("check_log.py");
   std::ofstream(script) << kCheckScript;
   std::string cmd = "/usr/bin/python3 " + script;
   for (const auto& s : specs) cmd += " " + s;
-  cmd += " > " + dir.file("h5py.log") + " 2>&1";
+  cmd += " > " + dir.path_of("h5py.log") + " 2>&1";
   const int rc = std::system(cmd.c_str());
-  std::ifstream log(dir.file("h5py.log"));
+  std::ifstream log(dir.path_of("h5py.log"));
   std::stringstream text;
   text << log.rdbuf();
   if (rc != 0) MESSAGE("h5py check output:\n" << text.str());
@@ -291,8 +280,8 @@ std::int64_t kill_during_appends(const std::string& path, int reported, int dela
 }  // namespace
 
 TEST_CASE("contact log: layout, attributes and a bitwise round trip") {
-  TempDir dir;
-  const std::string path = dir.file("contacts.h5");
+  ScratchDir dir;
+  const std::string path = dir.path_of("contacts.h5");
   std::int64_t total = 0;
   {
     ContactLogWriter w(path, kDt, "cohesive", 70.5, 100.25);
@@ -358,8 +347,8 @@ TEST_CASE("contact log: layout, attributes and a bitwise round trip") {
 }
 
 TEST_CASE("contact log: reopen keeps exactly k rows and appends after them") {
-  TempDir dir;
-  const std::string path = dir.file("contacts.h5");
+  ScratchDir dir;
+  const std::string path = dir.path_of("contacts.h5");
   {
     ContactLogWriter w(path, kDt, "overlap", 70, 100);
     append_range(w, 0, 5000, 7);  // salt 7: these rows past k must vanish
@@ -397,7 +386,7 @@ TEST_CASE("contact log: reopen keeps exactly k rows and appends after them") {
 }
 
 TEST_CASE("contact log: a SIGKILLed writer leaves every flushed row readable") {
-  TempDir dir;
+  ScratchDir dir;
   std::random_device rd;
   const unsigned seed = rd();
   INFO("seed " << seed);
@@ -411,7 +400,7 @@ TEST_CASE("contact log: a SIGKILLed writer leaves every flushed row readable") {
   const char* env = std::getenv("PLUGFLOW_CONTACT_LOG_KILLS");
   const int kills = env != nullptr ? std::max(1, std::atoi(env)) : 12;
   for (int t = 0; t < kills; ++t) {
-    const std::string path = dir.file("crash" + std::to_string(t) + ".h5");
+    const std::string path = dir.path_of("crash" + std::to_string(t) + ".h5");
     int reported = reports(gen);
     const int delay = delays(gen);
     std::int64_t resume = -1;
@@ -439,19 +428,19 @@ TEST_CASE("contact log: a SIGKILLed writer leaves every flushed row readable") {
 }
 
 TEST_CASE("contact log: bad input is an InputError") {
-  TempDir dir;
-  const std::string missing = dir.file("missing.h5");
+  ScratchDir dir;
+  const std::string missing = dir.path_of("missing.h5");
   CHECK_THROWS_AS(ContactLogWriter::reopen(missing, 0), InputError);
   CHECK_THROWS_AS(read_contact_log(missing), InputError);
 
-  const std::string text = dir.file("text.h5");
+  const std::string text = dir.path_of("text.h5");
   std::ofstream(text) << "not an HDF5 file\n";
   CHECK_THROWS_AS(ContactLogWriter::reopen(text, 0), InputError);
   CHECK_THROWS_AS(read_contact_log(text), InputError);
 
   // HDF5 files that are not contact logs: no /contacts (old and new format);
   // a /contacts without end_step; end_step of the wrong type.
-  const std::string other = dir.file("other.h5");
+  const std::string other = dir.path_of("other.h5");
   {
     const hid_t f = H5Fcreate(other.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
     REQUIRE(f >= 0);
@@ -466,7 +455,7 @@ TEST_CASE("contact log: bad input is an InputError") {
     H5Pclose(fapl);
     return f;
   };
-  const std::string partial = dir.file("partial.h5");
+  const std::string partial = dir.path_of("partial.h5");
   {
     const hid_t f = latest_file(partial);
     REQUIRE(f >= 0);
@@ -483,7 +472,7 @@ TEST_CASE("contact log: bad input is an InputError") {
   }
   CHECK_THROWS_AS(ContactLogWriter::reopen(partial, 0), InputError);
   CHECK_THROWS_AS(read_contact_log(partial), InputError);
-  const std::string wrong = dir.file("wrong_type.h5");
+  const std::string wrong = dir.path_of("wrong_type.h5");
   {
     const hid_t f = latest_file(wrong);
     REQUIRE(f >= 0);
@@ -500,7 +489,7 @@ TEST_CASE("contact log: bad input is an InputError") {
   CHECK_THROWS_AS(read_contact_log(wrong), InputError);
 
   // A good log asked for more rows than it holds, or a negative count.
-  const std::string good = dir.file("good.h5");
+  const std::string good = dir.path_of("good.h5");
   {
     ContactLogWriter w(good, kDt, "overlap", 70, 100);
     append_range(w, 0, 10);
@@ -510,13 +499,13 @@ TEST_CASE("contact log: bad input is an InputError") {
   CHECK(read_contact_log(good).id_a.size() == 10);  // untouched by the refusals
 
   // Bad arguments to the constructor.
-  CHECK_THROWS_AS(ContactLogWriter(dir.file("a.h5"), kDt, "touching", 70, 100), InputError);
-  CHECK_THROWS_AS(ContactLogWriter(dir.file("b.h5"), 0.0, "overlap", 70, 100), InputError);
-  CHECK_THROWS_AS(ContactLogWriter(dir.file("c.h5"), kDt, "overlap", 100, 70), InputError);
-  CHECK_FALSE(fs::exists(dir.file("a.h5")));
+  CHECK_THROWS_AS(ContactLogWriter(dir.path_of("a.h5"), kDt, "touching", 70, 100), InputError);
+  CHECK_THROWS_AS(ContactLogWriter(dir.path_of("b.h5"), 0.0, "overlap", 70, 100), InputError);
+  CHECK_THROWS_AS(ContactLogWriter(dir.path_of("c.h5"), kDt, "overlap", 100, 70), InputError);
+  CHECK_FALSE(fs::exists(dir.path_of("a.h5")));
 
   // A row that ends before step 0 is refused, and nothing is appended.
-  ContactLogWriter w(dir.file("d.h5"), kDt, "overlap", 70, 100);
+  ContactLogWriter w(dir.path_of("d.h5"), kDt, "overlap", 70, 100);
   std::vector<ContactEnd> rows{make_row(0), make_row(1)};
   rows[1].end_step = -1;
   CHECK_THROWS_AS(w.append(rows), std::invalid_argument);

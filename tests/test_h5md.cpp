@@ -31,6 +31,7 @@
 #include "io/h5md_writer.hpp"
 #include "io/input_error.hpp"
 #include "io/xdmf_writer.hpp"
+#include "cli_runner.hpp"
 
 namespace fs = std::filesystem;
 using plugflow::Box;
@@ -40,19 +41,7 @@ using plugflow::Observables;
 
 namespace {
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::random_device rd;
-    path = fs::temp_directory_path() / ("plugflow_h5md_test_" + std::to_string(rd()));
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  std::string file(const std::string& name) const { return (path / name).string(); }
-};
+using plugflow::testing::ScratchDir;
 
 const char* kElements[] = {"position", "velocity", "omega", "id", "image", "virial", "frozen"};
 
@@ -330,15 +319,15 @@ for spec in sys.argv[3:]:
 print("h5py ok")
 )PY";
 
-int run_h5py_check(const TempDir& dir, const std::string& mode, std::size_t n,
+int run_h5py_check(const ScratchDir& dir, const std::string& mode, std::size_t n,
                    const std::vector<std::string>& specs) {
-  const std::string script = dir.file("check_dump.py");
+  const std::string script = dir.path_of("check_dump.py");
   std::ofstream(script) << kCheckScript;
   std::string cmd = "/usr/bin/python3 " + script + " " + mode + " " + std::to_string(n);
   for (const auto& s : specs) cmd += " " + s;
-  cmd += " > " + dir.file("h5py.log") + " 2>&1";
+  cmd += " > " + dir.path_of("h5py.log") + " 2>&1";
   const int rc = std::system(cmd.c_str());
-  std::ifstream log(dir.file("h5py.log"));
+  std::ifstream log(dir.path_of("h5py.log"));
   std::stringstream text;
   text << log.rdbuf();
   if (rc != 0) MESSAGE("h5py check output:\n" << text.str());
@@ -368,8 +357,8 @@ std::string read_attr_string(hid_t obj, const char* name) {
 }  // namespace
 
 TEST_CASE("h5md: layout, metadata and a bitwise round trip") {
-  TempDir dir;
-  const std::string path = dir.file("dump.h5");
+  ScratchDir dir;
+  const std::string path = dir.path_of("dump.h5");
   const std::size_t n = 37;
   const Box box{40.0, 10.5};
 
@@ -534,8 +523,8 @@ TEST_CASE("h5md: layout, metadata and a bitwise round trip") {
 }
 
 TEST_CASE("h5md: observables are batched and reach the file at flush") {
-  TempDir dir;
-  const std::string path = dir.file("dump.h5");
+  ScratchDir dir;
+  const std::string path = dir.path_of("dump.h5");
   H5mdWriter w(path, Box{}, 4);
   for (std::int64_t r = 0; r < 300; ++r) w.write_observables(make_obs(r));
   CHECK(w.observable_rows() == 300);
@@ -664,7 +653,7 @@ int kill_during_writes(const std::string& path, std::size_t n, int reported, int
 }
 
 TEST_CASE("h5md: a SIGKILLed writer leaves every complete frame readable") {
-  TempDir dir;
+  ScratchDir dir;
   const std::size_t n = 3000;  // about 1 ms a frame
   // (frames reported before the kill, extra delay in microseconds): the
   // delays spread the kill over every phase of writing the next frame.
@@ -673,7 +662,7 @@ TEST_CASE("h5md: a SIGKILLed writer leaves every complete frame readable") {
   std::vector<std::string> specs;
   int partial_count = 0, trial = 0;
   for (const auto& [reported, delay_us] : schedule) {
-    const std::string path = dir.file("crash" + std::to_string(trial++) + ".h5");
+    const std::string path = dir.path_of("crash" + std::to_string(trial++) + ".h5");
     bool partial = false;
     const int last = kill_during_writes(path, n, reported, delay_us, &partial);
     partial_count += partial ? 1 : 0;
@@ -686,7 +675,7 @@ TEST_CASE("h5md: a SIGKILLed writer leaves every complete frame readable") {
     CHECK(run_h5py_check(dir, "swmr", n, specs) == 0);
     // Clearing the killed writer's flag lets plain readers open the dump.
     for (int t = 0; t < 3; ++t) {
-      const std::string path = dir.file("crash" + std::to_string(t) + ".h5");
+      const std::string path = dir.path_of("crash" + std::to_string(t) + ".h5");
       H5mdWriter::clear_crash_flags(path);
       File plain(path, false);
       CHECK(plain.id >= 0);
@@ -698,8 +687,8 @@ TEST_CASE("h5md: a SIGKILLed writer leaves every complete frame readable") {
 }
 
 TEST_CASE("h5md: reopen cuts back to last_step and appends") {
-  TempDir dir;
-  const std::string path = dir.file("dump.h5");
+  ScratchDir dir;
+  const std::string path = dir.path_of("dump.h5");
   const std::size_t n = 11;
   {
     H5mdWriter w(path, Box{}, n);
@@ -741,8 +730,8 @@ TEST_CASE("h5md: reopen cuts back to last_step and appends") {
 }
 
 TEST_CASE("h5md: reopen after a crash drops the partial frame and clears the flag") {
-  TempDir dir;
-  const std::string path = dir.file("dump.h5");
+  ScratchDir dir;
+  const std::string path = dir.path_of("dump.h5");
   const std::size_t n = 5;
   const pid_t pid = fork();
   REQUIRE(pid >= 0);
@@ -802,8 +791,8 @@ TEST_CASE("h5md: reopen after a crash drops the partial frame and clears the fla
 TEST_CASE("h5md: rows a killed cut left behind are not complete") {
   // A kill during reopen()'s cut can leave step rows that read -1 (the fill
   // value written by the shrink) inside the old extent. Made here by hand.
-  TempDir dir;
-  const std::string path = dir.file("dump.h5");
+  ScratchDir dir;
+  const std::string path = dir.path_of("dump.h5");
   const std::size_t n = 3;
   {
     H5mdWriter w(path, Box{}, n);
@@ -857,19 +846,19 @@ TEST_CASE("h5md: rows a killed cut left behind are not complete") {
 }
 
 TEST_CASE("h5md: reopen refuses files that are not dumps") {
-  TempDir dir;
-  CHECK_THROWS_AS(H5mdWriter::reopen(dir.file("missing.h5"), 0), plugflow::InputError);
-  std::ofstream(dir.file("text.h5")) << "not hdf5\n";
-  CHECK_THROWS_AS(H5mdWriter::reopen(dir.file("text.h5"), 0), plugflow::InputError);
+  ScratchDir dir;
+  CHECK_THROWS_AS(H5mdWriter::reopen(dir.path_of("missing.h5"), 0), plugflow::InputError);
+  std::ofstream(dir.path_of("text.h5")) << "not hdf5\n";
+  CHECK_THROWS_AS(H5mdWriter::reopen(dir.path_of("text.h5"), 0), plugflow::InputError);
   {
     const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
     H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST);
-    const hid_t f = H5Fcreate(dir.file("empty.h5").c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
+    const hid_t f = H5Fcreate(dir.path_of("empty.h5").c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
     H5Fclose(f);
     H5Pclose(fapl);
   }
   try {
-    H5mdWriter::reopen(dir.file("empty.h5"), 0);
+    H5mdWriter::reopen(dir.path_of("empty.h5"), 0);
     FAIL("no exception");
   } catch (const plugflow::InputError& e) {
     CHECK(std::string(e.what()).find("/particles/grains/position") != std::string::npos);
@@ -877,10 +866,10 @@ TEST_CASE("h5md: reopen refuses files that are not dumps") {
 }
 
 TEST_CASE("h5md: xdmf describes every frame") {
-  TempDir dir;
+  ScratchDir dir;
   const std::size_t n = 6;
-  const std::string h5 = dir.file("dump.h5");
-  const std::string xmf = dir.file("dump.xmf");
+  const std::string h5 = dir.path_of("dump.h5");
+  const std::string xmf = dir.path_of("dump.xmf");
   H5mdWriter w(h5, Box{}, n);
   for (int f = 0; f < 3; ++f) {
     write_run(w, n, f, 1);
@@ -919,7 +908,7 @@ TEST_CASE("h5md: xdmf describes every frame") {
 
   // Every HDF DataItem names a dataset of that shape, and every slab fits.
   if (have_h5py()) {
-    const std::string script = dir.file("check_xmf.py");
+    const std::string script = dir.path_of("check_xmf.py");
     std::ofstream(script) << R"PY(
 import os, sys, h5py
 import xml.etree.ElementTree as ET
@@ -959,7 +948,7 @@ print("xmf ok")
 // run (several seconds); run with
 //   plugflow_tests -tc='h5md: kill stress' --no-skip   [PLUGFLOW_H5MD_KILLS=N]
 TEST_CASE("h5md: kill stress" * doctest::skip()) {
-  TempDir dir;
+  ScratchDir dir;
   const char* env = std::getenv("PLUGFLOW_H5MD_KILLS");
   const int kills = env != nullptr ? std::atoi(env) : 200;
   std::mt19937 rng(2024);
@@ -969,7 +958,7 @@ TEST_CASE("h5md: kill stress" * doctest::skip()) {
     const int max_delay = n == 4000 ? 3000 : 600;
     int reported = static_cast<int>(rng() % 6);
     int delay = static_cast<int>(rng() % static_cast<unsigned>(max_delay));
-    const std::string path = dir.file("stress" + std::to_string(n) + ".h5");
+    const std::string path = dir.path_of("stress" + std::to_string(n) + ".h5");
     // Every fourth kill resumes this size's dump from an earlier step
     // (half of those killed soon after the fork, in or near the cut).
     std::int64_t resume_step = -1;
