@@ -16,6 +16,8 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 plugflow=${PLUGFLOW:-$root/build/plugflow}
+# shellcheck source=bench/common.sh
+source "$root/bench/common.sh"
 states=${STATES:-/tmp/plugflow_bench_states}
 steps=${1:-300}
 # OpenMP threads sleep when they wait (spinning threads on a shared 2-core
@@ -25,60 +27,19 @@ export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 [[ -x /usr/bin/time ]] || { echo "memory.sh: needs /usr/bin/time (apt-get install -y time)" >&2; exit 2; }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-machine() {  # the machine, as '#' lines: where and when these numbers were measured
-  echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"
-  echo "# $(g++ --version | head -1); source tree $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet HEAD -- engine cli io 2>/dev/null || echo ' with local changes'); binary $plugflow: $("$plugflow" --version 2>/dev/null | head -1)"
-  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=$OMP_WAIT_POLICY"
-}
 sizes=(5000 125000)
 for n in "${sizes[@]}"; do "$root/bench/make_chute_state.sh" "$n" "$states/chute_$n.data" > /dev/null; done
-calc() { awk "BEGIN { print $* }"; }  # arithmetic that takes 1e9 and 1.2e+03
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
-read -r sin cos < <(/usr/bin/python3 -c "import math; t = math.radians(24); print(repr(math.sin(t)), repr(math.cos(t)))")
 peak_kb() { sed -n 's/.*Maximum resident set size (kbytes): //p' "$1"; }
 declare -A rss grains
 for n in "${sizes[@]}"; do
   data="$states/chute_$n.data"
-  grains[$n]=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 {t++} END{print t}' "$data")
-  cat > "$work/scene.toml" <<TOML
-[initial]
-lammps_data = "$data"
-frozen_types = [2]
-[gravity]
-angle_deg = 24.0
-[cohesion]
-A = 0.0
-[run]
-steps = $steps
-[output]
-dump_every = 0
-thermo_every = $steps
-checkpoint_every = 0
-checkpoint_minutes = 0
-TOML
+  grains[$n]=$(count_atoms "$data")
+  plugflow_scene "$data" "$steps" "$steps" > "$work/scene.toml"
   OMP_NUM_THREADS=2 /usr/bin/time -v -o "$work/time_pf" "$plugflow" run "$work/scene.toml" -o "$work/pf" --overwrite --threads 2 \
     > "$work/out" 2>&1 || { cat "$work/out" >&2; exit 1; }
   rss[plugflow_$n]=$(peak_kb "$work/time_pf")
-  cat > "$work/in.lmp" <<LMP
-units lj
-atom_style sphere
-boundary p p f
-comm_modify vel yes
-newton off
-read_data $data
-neighbor 0.1 bin
-neigh_modify delay 0 every 1 check yes exclude type 2 2
-pair_style gran/hooke/history 200000 NULL 50 NULL 0.5 0
-pair_coeff * *
-group mobile type 1
-group base type 2
-fix 1 mobile nve/sphere
-fix 2 base freeze
-fix 3 mobile gravity 1.0 vector $sin 0 -$cos
-timestep 1e-4
-thermo $steps
-run $steps
-LMP
+  lammps_input "$data" "$steps" "$steps" > "$work/in.lmp"
   (cd "$work" && OMP_NUM_THREADS=1 /usr/bin/time -v -o time_lmp lmp -in in.lmp -log none > lmp.out 2>&1) \
     || { cat "$work/lmp.out" >&2; exit 1; }
   rss[lammps_$n]=$(peak_kb "$work/time_lmp")

@@ -22,6 +22,8 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 plugflow=${PLUGFLOW:-$root/build/plugflow}
+# shellcheck source=bench/common.sh
+source "$root/bench/common.sh"
 states=${STATES:-/tmp/plugflow_bench_states}
 grain_steps=${1:-6e7}
 reps=${2:-3}
@@ -33,37 +35,16 @@ export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 sizes=(5000 20000 42000 125000)
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-machine() {  # the machine, as '#' lines: where and when these numbers were measured
-  echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"
-  echo "# $(g++ --version | head -1); source tree $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet HEAD -- engine cli io 2>/dev/null || echo ' with local changes'); binary $plugflow: $("$plugflow" --version 2>/dev/null | head -1)"
-  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=$OMP_WAIT_POLICY"
-}
 prefix=$([[ $shape == cut ]] && echo chute || echo wide)
 for n in "${sizes[@]}"; do "$root/bench/make_chute_state.sh" "$n" "$states/${prefix}_$n.data" "$shape" > /dev/null; done
-calc() { awk "BEGIN { print $* }"; }  # arithmetic that takes 1e9 and 1.2e+03
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 declare -A ns mobile_of total_of steps_of
 for n in "${sizes[@]}"; do
   data="$states/${prefix}_$n.data"
-  total_of[$n]=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 {t++} END{print t}' "$data")
-  mobile_of[$n]=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && $2==1 {m++} END{print m}' "$data")
+  total_of[$n]=$(count_atoms "$data")
+  mobile_of[$n]=$(count_atoms "$data" 1)
   steps_of[$n]=$(awk -v g="$grain_steps" -v m="${mobile_of[$n]}" 'BEGIN{s = int(g / m / 100 + 0.5) * 100; print (s < 100 ? 100 : s)}')
-  cat > "$work/scene_$n.toml" <<TOML
-[initial]
-lammps_data = "$data"
-frozen_types = [2]
-[gravity]
-angle_deg = 24.0
-[cohesion]
-A = 0.0
-[run]
-steps = ${steps_of[$n]}
-[output]
-dump_every = 0
-thermo_every = $(( steps_of[$n] / 10 ))
-checkpoint_every = 0
-checkpoint_minutes = 0
-TOML
+  plugflow_scene "$data" "${steps_of[$n]}" "$(( steps_of[$n] / 10 ))" > "$work/scene_$n.toml"
 done
 for r in $(seq "$reps"); do
   for n in "${sizes[@]}"; do

@@ -28,6 +28,8 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 plugflow=${PLUGFLOW:-$root/build/plugflow}
+# shellcheck source=bench/common.sh
+source "$root/bench/common.sh"
 state=${1:?usage: vs_lammps.sh STATE.data|RUN_DIR [STEPS] [PAIRS]}
 steps=${2:-20000}
 pairs=${3:-3}
@@ -46,75 +48,13 @@ else
   cp "$state" "$work/start.data"
   name=$(basename "$state" .data)
 fi
-read -r sin cos < <(/usr/bin/python3 -c "import math; t = math.radians($angle); print(repr(math.sin(t)), repr(math.cos(t)))")
-lammps_input() {  # $1: processors line
-  cat <<LMP
-units lj
-atom_style sphere
-dimension 3
-boundary p p f
-comm_modify vel yes
-newton off
-$1
-read_data start.data
-neighbor 0.1 bin
-neigh_modify delay 0 every 1 check yes exclude type 2 2
-pair_style gran/hooke/history 200000 NULL 50 NULL 0.5 0
-pair_coeff * *
-group mobile type 1
-group base type 2
-fix 1 mobile nve/sphere
-fix 2 base freeze
-fix 3 mobile gravity 1.0 vector $sin 0 -$cos
-timestep 1e-4
-compute ke mobile ke
-compute rke mobile erotate/sphere
-thermo_style custom step c_ke c_rke
-thermo_modify norm no format float %.10g
-thermo $thermo
-run $steps
-LMP
-}
-lammps_input "" > "$work/in_1.lmp"
-lammps_input "processors 2 1 1" > "$work/in_2.lmp"
-cat > "$work/scene.toml" <<TOML
-[initial]
-lammps_data = "start.data"
-frozen_types = [2]
-[gravity]
-angle_deg = $angle
-g = 1.0
-[contact]
-kn = 200000.0
-kt = 57142.857142857145
-gamma_n = 50.0
-gamma_t = 0.0
-mu = 0.5
-[cohesion]
-A = 0.0
-[neighbour]
-skin = 0.1
-[run]
-dt = 1e-4
-steps = $steps
-[output]
-dump_every = 0
-thermo_every = $thermo
-checkpoint_every = 0
-checkpoint_minutes = 0
-[contacts]
-log = false
-TOML
-total=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 {n++} END{print n}' "$work/start.data")
-mobile=$(awk '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && $2==1 {n++} END{print n}' "$work/start.data")
-machine() {  # the machine, as '#' lines: where and when these numbers were measured
-  echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"
-  echo "# $(g++ --version | head -1); source tree $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet HEAD -- engine cli io 2>/dev/null || echo ' with local changes'); binary $plugflow: $("$plugflow" --version 2>/dev/null | head -1)"
-  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=$OMP_WAIT_POLICY"
-}
+lammps_input start.data "$steps" "$thermo" "$angle" > "$work/in_1.lmp"
+lammps_input start.data "$steps" "$thermo" "$angle" "processors 2 1 1" > "$work/in_2.lmp"
+plugflow_scene start.data "$steps" "$thermo" "$angle" > "$work/scene.toml"
+total=$(count_atoms "$work/start.data")
+mobile=$(count_atoms "$work/start.data" 1)
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 now() { date +%s.%N; }
-calc() { awk "BEGIN { print $* }"; }  # arithmetic that takes 1e9 and 1.2e+03
 declare -A wall loop
 ke_pf=() ke_lmp=()
 for p in $(seq "$pairs"); do
