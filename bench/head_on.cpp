@@ -1,8 +1,8 @@
 // Head-on collision of two free grains against the closed form of SPEC 3
 // (damped linear spring, gamma_n a rate: omega0^2 = kn/meff, eta = gamma_n/2,
 // t_c = pi / sqrt(omega0^2 - eta^2), e_n = exp(-eta t_c)), for each dt given.
-// Contact time from the overlap's zero crossings, interpolated linearly
-// (as tests/test_collision.cpp does). The result depends on where in a step
+// Measured by engine/stability.hpp measure_head_on, as tests/test_collision.cpp
+// does (contact time from the overlap's interpolated zero crossings). The result depends on where in a step
 // the contact begins, so each dt is run from kOffsets initial gaps spread
 // over one step: mean, and the largest deviation from the closed form.
 //
@@ -13,49 +13,13 @@
 #include <cstdlib>
 #include <vector>
 
-#include "engine/simulation.hpp"
+#include "engine/contact_params.hpp"
 #include "engine/stability.hpp"
 
 using namespace plugflow;
 
 namespace {
-struct Outcome {
-  double restitution, contact_time;
-};
-
-std::size_t index_of(const GrainStore& g, std::int64_t id) {
-  for (std::size_t i = 0; i < g.size(); ++i)
-    if (g.id[i] == id) return i;
-  return g.size();
-}
-
-constexpr int kOffsets = 16;
-
-// Grains of diameter 1, mass 1, approaching along x at relative speed 1,
-// gap d apart; no gravity.
-Outcome head_on(double dt, double gap) {
-  Simulation sim;
-  sim.box = Box{10.0, 10.0};
-  sim.settings.dt = dt;
-  sim.settings.gravity_g = 0.0;
-  sim.settings.angle_deg = 0.0;
-  std::size_t i = sim.grains.add(1, 4.0, 5.0, 5.0, 0.5, 1.0, false);
-  sim.grains.vx[i] = 0.5;
-  i = sim.grains.add(2, 5.0 + gap, 5.0, 5.0, 0.5, 1.0, false);
-  sim.grains.vx[i] = -0.5;
-  sim.setup();
-  double t_begin = -1, t_end = -1, prev_overlap = -gap;
-  while (sim.time() < 0.05) {
-    sim.advance();
-    const std::size_t a = index_of(sim.grains, 1), b = index_of(sim.grains, 2);
-    const double overlap = 1.0 - std::fabs(sim.grains.x[b] - sim.grains.x[a]);
-    if (prev_overlap <= 0 && overlap > 0) t_begin = sim.time() - dt * overlap / (overlap - prev_overlap);
-    if (prev_overlap > 0 && overlap <= 0) t_end = sim.time() - dt * overlap / (overlap - prev_overlap);
-    prev_overlap = overlap;
-  }
-  const std::size_t a = index_of(sim.grains, 1), b = index_of(sim.grains, 2);
-  return {sim.grains.vx[b] - sim.grains.vx[a], t_end - t_begin};
-}
+constexpr int kOffsets = 16;  // contact phases per dt
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -71,7 +35,7 @@ int main(int argc, char** argv) {
   for (double dt : dts) {
     double en = 0, tc = 0, en_max = 0, tc_max = 0;
     for (int k = 0; k < kOffsets; ++k) {
-      const Outcome o = head_on(dt, 0.01 + dt * k / kOffsets);
+      const MeasuredCollision o = measure_head_on(params, dt, 0.01 + dt * k / kOffsets);
       en += o.restitution / kOffsets;
       tc += o.contact_time / kOffsets;
       en_max = std::max(en_max, std::fabs(o.restitution / exact.restitution - 1.0));
