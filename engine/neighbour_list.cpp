@@ -128,7 +128,6 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   }
   std::partial_sum(pair_offset.begin(), pair_offset.end(), pair_offset.begin());
   const std::size_t pairs = pair_offset[n];
-  pair_other.resize(pairs);
   pair_a.resize(pairs);
   pair_b.resize(pairs);
   pair_meff.resize(pairs);
@@ -148,7 +147,6 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
       if (!owns(i, j)) continue;
       const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
       slot_pair[s] = static_cast<std::uint32_t>(p) | (id_i < id_j ? 0u : kSlotIsB);
-      pair_other[p] = j;
       pair_a[p] = id_i < id_j ? static_cast<std::uint32_t>(i) : j;
       pair_b[p] = id_i < id_j ? j : static_cast<std::uint32_t>(i);
       const double mi = grains.mass[i], mj = grains.mass[j];
@@ -196,7 +194,7 @@ ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
   for (std::size_t i = 0; i < n; ++i) {
     for (std::size_t p = pair_offset[i]; p < pair_offset[i + 1]; ++p) {
       if (begin_step[p] < 0) continue;
-      const std::uint32_t j = pair_other[p];
+      const std::uint32_t j = pair_partner(i, p);
       ContactRecord r;
       r.id_a = std::min(grains.id[i], grains.id[j]);
       r.id_b = std::max(grains.id[i], grains.id[j]);

@@ -54,7 +54,6 @@ class NeighbourList {
   static constexpr std::uint32_t kSlotIsB = 1u << 31;
   // Pair view: grain i owns pairs pair_offset[i] .. pair_offset[i+1].
   std::vector<std::size_t> pair_offset;
-  std::vector<std::uint32_t> pair_other;  // the partner (not the owner)
   std::vector<std::uint32_t> pair_a, pair_b;  // the two grains, a the smaller id
   std::vector<double> pair_meff;              // effective mass (the mobile grain's if one is frozen)
   // Contact history per pair, oriented from the smaller id to the larger.
@@ -74,7 +73,11 @@ class NeighbourList {
   std::int64_t builds() const { return builds_; }
   void set_builds(std::int64_t n) { builds_ = n; }
   std::size_t slot_count() const { return neighbour.size(); }
-  std::size_t pair_count() const { return pair_other.size(); }
+  std::size_t pair_count() const { return pair_a.size(); }
+  // The partner of `owner` in pair p (one of its own pairs).
+  std::uint32_t pair_partner(std::size_t owner, std::size_t p) const {
+    return pair_a[p] == owner ? pair_b[p] : pair_a[p];
+  }
   std::size_t pair_of_slot(std::size_t s) const { return slot_pair[s] & ~kSlotIsB; }
 
  private:

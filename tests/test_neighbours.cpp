@@ -64,7 +64,7 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
       std::size_t mobile_pairs = 0, frozen_pairs = 0;
       for (std::size_t i = 0; i < g.size(); ++i)
         for (std::size_t p = list.pair_offset[i]; p < list.pair_offset[i + 1]; ++p) {
-          const std::uint32_t j = list.pair_other[p];
+          const std::uint32_t j = list.pair_partner(i, p);
           CHECK((g.frozen[j] || g.id[i] < g.id[j]));
           ++(g.frozen[j] ? frozen_pairs : mobile_pairs);
         }
@@ -74,7 +74,7 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
           const std::size_t p = list.pair_of_slot(s);
           const std::uint32_t j = list.neighbour[s];
           const bool owner = g.frozen[j] || g.id[i] < g.id[j];
-          CHECK(list.pair_other[p] == (owner ? j : static_cast<std::uint32_t>(i)));
+          CHECK(list.pair_partner(owner ? i : j, p) == (owner ? j : static_cast<std::uint32_t>(i)));
           // a is the smaller id; the slot says which side the grain is on.
           CHECK(g.id[list.pair_a[p]] < g.id[list.pair_b[p]]);
           CHECK(((list.slot_pair[s] & NeighbourList::kSlotIsB) != 0) == (g.id[i] > g.id[j]));
@@ -97,7 +97,7 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   // Mark every listed pair as a contact with a history derived from the ids.
   for (std::size_t i = 0; i < g.size(); ++i)
     for (std::size_t p = list.pair_offset[i]; p < list.pair_offset[i + 1]; ++p) {
-      const auto a = std::min(g.id[i], g.id[list.pair_other[p]]), b = std::max(g.id[i], g.id[list.pair_other[p]]);
+      const auto a = std::min(g.id[i], g.id[list.pair_partner(i, p)]), b = std::max(g.id[i], g.id[list.pair_partner(i, p)]);
       list.ux[p] = static_cast<double>(a);
       list.uy[p] = static_cast<double>(b);
       list.uz[p] = 0.5;
