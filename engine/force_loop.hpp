@@ -2,7 +2,9 @@
 // The pair force loop: each pair evaluated once, in the orientation of the
 // smaller id, then each mobile grain sums its pairs in neighbour-id order
 // and writes only its own force (see force_loop.cpp), so the result is
-// bitwise independent of the thread count and storage order.
+// bitwise independent of the thread count and storage order. One sweep
+// over the grains in store order, so that each block's data is still in
+// cache when its gather and works run.
 #include <cstdint>
 #include <vector>
 
@@ -27,6 +29,7 @@ struct ForceRequest {
   std::int64_t step = 0;        // step whose forces are being computed
   bool advance_history = true;  // false for the evaluation before the first step
   bool measure = false;         // potential energies and contact count
+  bool kick = false;            // then the closing half kick of v and w with the new forces
   std::vector<double>* virial = nullptr;  // if set: 9 per grain, sum_j r_ij (x) F_ij / 2
   std::vector<ContactEnd>* ended = nullptr;  // if set: contacts that ended
   // Contact begin/end (NeighbourList::begin_step, the log): false: while the

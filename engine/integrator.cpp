@@ -41,10 +41,11 @@ struct Motion {
         frozen(g.frozen.data()) {}
 };
 
-// Half a kick of velocity and spin; with kDrift also the drift.
-template <bool kDrift>
-void update(GrainStore& g, double dt) {
+}  // namespace
+
+bool kick_and_drift(GrainStore& g, double dt, double skin) {
   const double half_dt = 0.5 * dt;
+  const double limit_sq = 0.25 * skin * skin;
   const std::size_t n = g.size();
   const Motion m(g);
   double* __restrict x = m.x;
@@ -64,30 +65,30 @@ void update(GrainStore& g, double dt) {
   const double* __restrict tz = m.tz;
   const double* __restrict mass = m.mass;
   const double* __restrict radius = m.radius;
+  const double* __restrict x_built = g.x_built.data();
+  const double* __restrict y_built = g.y_built.data();
+  const double* __restrict z_built = g.z_built.data();
   const std::uint8_t* __restrict frozen = m.frozen;
-#pragma omp parallel for simd schedule(static) if (n > parallel_threshold())
+  int exceeded = 0;
+#pragma omp parallel for simd schedule(static) reduction(| : exceeded) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (frozen[i]) continue;
     const double kick_m = half_dt / mass[i];
     vx[i] += kick_m * fx[i];
     vy[i] += kick_m * fy[i];
     vz[i] += kick_m * fz[i];
-    if constexpr (kDrift) {
-      x[i] += dt * vx[i];
-      y[i] += dt * vy[i];
-      z[i] += dt * vz[i];
-    }
+    x[i] += dt * vx[i];
+    y[i] += dt * vy[i];
+    z[i] += dt * vz[i];
     const double kick_i = half_dt / kInertiaFactor / (radius[i] * radius[i] * mass[i]);
     wx[i] += kick_i * tx[i];
     wy[i] += kick_i * ty[i];
     wz[i] += kick_i * tz[i];
+    const double dx = x[i] - x_built[i], dy = y[i] - y_built[i], dz = z[i] - z_built[i];
+    exceeded |= (dx * dx + dy * dy + dz * dz > limit_sq) ? 1 : 0;
   }
+  return exceeded != 0;
 }
-}  // namespace
-
-void kick_and_drift(GrainStore& g, double dt) { update<true>(g, dt); }
-
-void kick(GrainStore& g, double dt) { update<false>(g, dt); }
 
 KineticEnergy kinetic_energy(const GrainStore& g) {
   // Block sums in a fixed order: the result does not depend on the thread count.

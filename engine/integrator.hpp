@@ -5,10 +5,11 @@
 
 namespace plugflow {
 
-// Half kick of v and w with the current forces, then drift of x.
-void kick_and_drift(GrainStore& grains, double dt);
-// Half kick of v and w with the new forces.
-void kick(GrainStore& grains, double dt);
+// Half kick of v and w with the current forces, then drift of x. Returns
+// true if some grain is now more than skin / 2 from where it was at the last
+// neighbour-list build: the list must be rebuilt (checked in the same pass).
+// The closing half kick is taken by the force loop (ForceRequest::kick).
+bool kick_and_drift(GrainStore& grains, double dt, double skin);
 
 struct KineticEnergy {
   double translational = 0, rotational = 0;

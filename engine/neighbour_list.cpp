@@ -111,8 +111,11 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   const std::size_t slots = offset[n];
   neighbour.resize(slots);
   slot_pair.resize(slots);
-  // owns(i, j): i evaluates the pair (the smaller id, or the mobile one of a mobile-frozen pair).
-  auto owns = [&](std::size_t i, std::uint32_t j) { return grains.frozen[j] || grains.id[i] < grains.id[j]; };
+  // owns(i, j): i evaluates the pair (the smaller store index, or the mobile
+  // one of a mobile-frozen pair), so that a sweep in store order meets every
+  // pair of a grain by the time it reaches the grain. The arithmetic of a
+  // pair is oriented by id (a = smaller id) whoever owns it.
+  auto owns = [&](std::size_t i, std::uint32_t j) { return grains.frozen[j] || i < j; };
   pair_offset.assign(n + 1, 0);
 #pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
@@ -171,11 +174,43 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
       const auto last = neighbour.begin() + static_cast<std::ptrdiff_t>(offset[j + 1]);
       const auto it = std::lower_bound(first, last, grains.id[i],
                                        [&](std::uint32_t k, std::int64_t id) { return grains.id[k] < id; });
-      // Not the owner: the larger id of a mobile pair, so b.
-      slot_pair[s] = (slot_pair[static_cast<std::size_t>(it - neighbour.begin())] & ~kSlotIsB) | kSlotIsB;
+      slot_pair[s] = (slot_pair[static_cast<std::size_t>(it - neighbour.begin())] & ~kSlotIsB) |
+                     (grains.id[i] < grains.id[j] ? 0u : kSlotIsB);
     }
   }
+  plan_sweep(grains, owns);
   ++builds_;
+}
+
+template <class Owns>
+void NeighbourList::plan_sweep(const GrainStore& grains, Owns&& owns) {
+  const std::size_t n = grains.size();
+  const std::size_t blocks = (n + kSweepBlock - 1) / kSweepBlock;
+  sweep.assign(blocks, SweepBlock{});
+  for (std::size_t b = 0; b < blocks; ++b) {
+    SweepBlock& blk = sweep[b];
+    blk.first_owner = blk.partners_lo = blk.partners_hi = static_cast<std::uint32_t>(b);
+    const std::size_t end = std::min(n, (b + 1) * kSweepBlock);
+    for (std::size_t i = b * kSweepBlock; i < end; ++i) {
+      blk.work += 1.0 + static_cast<double>(offset[i + 1] - offset[i]) +
+                  2.0 * static_cast<double>(pair_offset[i + 1] - pair_offset[i]);
+      for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
+        const std::uint32_t j = neighbour[s];
+        const auto bj = static_cast<std::uint32_t>(j / kSweepBlock);
+        if (owns(i, j)) {
+          blk.partners_lo = std::min(blk.partners_lo, bj);
+          blk.partners_hi = std::max(blk.partners_hi, bj);
+        } else {
+          blk.first_owner = std::min(blk.first_owner, bj);
+        }
+      }
+    }
+  }
+  for (SweepBlock& blk : sweep) {
+    blk.gather_lo = blk.first_owner;
+    for (std::uint32_t k = blk.partners_lo; k <= blk.partners_hi; ++k)
+      blk.gather_lo = std::min(blk.gather_lo, sweep[k].first_owner);
+  }
 }
 
 void PairForces::resize(std::size_t pairs) {
@@ -207,20 +242,6 @@ ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
     }
   }
   return ContactTable(std::move(records));
-}
-
-bool NeighbourList::needs_rebuild(const GrainStore& grains, double skin) {
-  const double limit_sq = 0.25 * skin * skin;
-  const std::size_t n = grains.size();
-  int exceeded = 0;
-#pragma omp parallel for reduction(| : exceeded) schedule(static) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    const double dx = grains.x[i] - grains.x_built[i];
-    const double dy = grains.y[i] - grains.y_built[i];
-    const double dz = grains.z[i] - grains.z_built[i];
-    exceeded |= (dx * dx + dy * dy + dz * dz > limit_sq) ? 1 : 0;
-  }
-  return exceeded != 0;
 }
 
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size) {

@@ -1,9 +1,10 @@
 #pragma once
 // Cell list plus Verlet list with a skin, in two views:
 //  - pairs, each once: the pairs "owned" by grain i (those whose partner has
-//    a larger id, or is frozen) are pair_offset[i] .. pair_offset[i+1], in
-//    partner-id order. Each pair carries the tangential history of its
-//    contact and is evaluated once per step (force_loop's pair pass).
+//    a larger store index, or is frozen) are pair_offset[i] .. pair_offset[i+1],
+//    in partner-id order. Each pair carries the tangential history of its
+//    contact and is evaluated once per step (force_loop's pair pass), in the
+//    orientation a -> b with a the smaller id, whoever owns it.
 //  - slots, the full list for the gather: every mobile grain lists all its
 //    neighbours, mobile and frozen (frozen grains list nothing), sorted by
 //    neighbour id, each slot naming its pair; a grain sums its pair forces
@@ -45,6 +46,18 @@ struct PairForces {
   void resize(std::size_t pairs);
 };
 
+// The force loop sweeps the grains in blocks of kSweepBlock store indices
+// (pairs, then the gather of each grain, then the works of each pair). What
+// each block waits for, from the last build, with cell-sorted grains all
+// within a block or two:
+struct SweepBlock {
+  std::uint32_t first_owner = 0;  // lowest block owning a pair of one of its mobile grains: its gather waits for it
+  std::uint32_t partners_lo = 0, partners_hi = 0;  // blocks of the grains of its pairs: its works wait for their gathers
+  std::uint32_t gather_lo = 0;    // lowest first_owner over partners_lo .. partners_hi
+  double work = 0;                // relative cost (grains + slots + 2 pairs), to split blocks among threads
+};
+inline constexpr std::size_t kSweepBlock = 512;
+
 class NeighbourList {
  public:
   // Full view: the slots of grain i are offset[i] .. offset[i+1].
@@ -61,14 +74,13 @@ class NeighbourList {
   std::vector<std::int64_t> begin_step;  // -1: not in contact
   std::vector<double> begin_height;
   PairForces forces;  // force_loop scratch
+  std::vector<SweepBlock> sweep;  // per block of kSweepBlock grains
 
   // reach: largest separation beyond touching at which a pair interacts.
   void build(const GrainStore& grains, const Box& box, double reach, double skin,
              const ContactTable& history);
   // The contacts currently held in slots, once per pair.
   ContactTable extract_history(const GrainStore& grains) const;
-  // True once some grain has moved more than skin / 2 since the last build.
-  static bool needs_rebuild(const GrainStore& grains, double skin);
 
   std::int64_t builds() const { return builds_; }
   void set_builds(std::int64_t n) { builds_ = n; }
@@ -81,6 +93,8 @@ class NeighbourList {
   std::size_t pair_of_slot(std::size_t s) const { return slot_pair[s] & ~kSlotIsB; }
 
  private:
+  template <class Owns>
+  void plan_sweep(const GrainStore& grains, Owns&& owns);
   std::int64_t builds_ = 0;
 };
 

@@ -73,11 +73,12 @@ void Simulation::restore_list(const ContactTable& history) {
 }
 
 void Simulation::advance(bool measure, std::vector<double>* virial) {
-  kick_and_drift(grains, settings.dt);
+  const bool moved_far = kick_and_drift(grains, settings.dt, settings.skin);
   ++step;
-  if (NeighbourList::needs_rebuild(grains, settings.skin)) rebuild();
-  const EnergyTally tally = compute_forces(grains, list, box, params, request(true, measure, virial));
-  kick(grains, settings.dt);
+  if (moved_far) rebuild();
+  ForceRequest r = request(true, measure, virial);
+  r.kick = true;
+  const EnergyTally tally = compute_forces(grains, list, box, params, r);
   check_health(tally);
   account(tally);
   if (measure) last_measured = tally;
