@@ -178,9 +178,6 @@ class Sweep {
     double* __restrict pny = pf.ny.data();
     double* __restrict pnz = pf.nz.data();
     double* __restrict povl = pf.overlap.data();
-    double* __restrict pftx = pf.ftx.data();
-    double* __restrict pfty = pf.fty.data();
-    double* __restrict pftz = pf.ftz.data();
     double* __restrict pFx = pf.fx.data();
     double* __restrict pFy = pf.fy.data();
     double* __restrict pFz = pf.fz.data();
@@ -191,10 +188,9 @@ class Sweep {
     double* __restrict pdy = kVirial ? pf.dy.data() : nullptr;
     double* __restrict pdz = kVirial ? pf.dz.data() : nullptr;
     const std::size_t p0 = pair_begin(b), p1 = pair_end(b);
-    // 1a. Geometry of every pair of the block.
     double max_overlap = 0.0;
-#pragma omp simd reduction(max : max_overlap)
-    for (std::size_t p = p0; p < p1; ++p) {
+    // Geometry of pair p: the unit normal n (a from b), the overlap, the state.
+    auto geometry = [&](std::size_t p, double& nx, double& ny, double& nz, double& overlap) {
       const std::uint32_t a = pa[p], bb = pb[p];
       const double dx = box.image_near_x(px[a] - px[bb]);
       const double dy = box.image_near_y(py[a] - py[bb]);
@@ -204,71 +200,85 @@ class Sweep {
       const double interact = radsum + reach;
       const double r = std::sqrt(rsq);
       const double rinv = 1.0 / r;
-      pnx[p] = dx * rinv;
-      pny[p] = dy * rinv;
-      pnz[p] = dz * rinv;
-      const double overlap = radsum - r;
+      nx = dx * rinv;
+      ny = dy * rinv;
+      nz = dz * rinv;
+      overlap = radsum - r;
+      pnx[p] = nx;
+      pny[p] = ny;
+      pnz[p] = nz;
       povl[p] = overlap;
       st[p] = rsq >= interact * interact ? 0 : (overlap > 0.0 ? 2 : 1);
-      max_overlap = overlap > max_overlap ? overlap : max_overlap;
       if constexpr (kVirial) {
         pdx[p] = dx;
         pdy[p] = dy;
         pdz[p] = dz;
       }
-    }
-    // 1b. Cohesion (scalar: exp does not vectorise bit for bit).
-    if constexpr (Cohesion::enabled) {
-      for (std::size_t p = p0; p < p1; ++p)
-        fcp[p] = st[p] != 0 && cohesion.in_range(povl[p]) ? cohesion.force(povl[p]) : 0.0;
-    }
-    // 1c. Normal and tangential forces, the history, F_ab and n x ft of
-    //     every pair; pairs that do not touch get u = 0 and only cohesion.
+    };
+    // Normal and tangential forces, the history, F_ab and n x ft of pair p;
+    // pairs that do not touch get u = 0 and only cohesion.
+    auto contact = [&](std::size_t p, double nx, double ny, double nz, double overlap, double f_coh,
+                       auto kAdvance) {
+      const std::uint32_t a = pa[p], bb = pb[p];
+      const double meff = pmeff[p];
+      const double vx = pvx[a] - pvx[bb];
+      const double vy = pvy[a] - pvy[bb];
+      const double vz = pvz[a] - pvz[bb];
+      const double vn = vx * nx + vy * ny + vz * nz;
+      const double f_spring = normal.spring(overlap);
+      const double f_damp = normal.damping(meff, vn);
+      // R_a w_a + R_b w_b in the a, b order.
+      const double ra = prad[a], rb = prad[bb];
+      const double sx = ra * pwx[a] + rb * pwx[bb], sy = ra * pwy[a] + rb * pwy[bb],
+                   sz = ra * pwz[a] + rb * pwz[bb];
+      const double vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
+                   vt2 = vz - vn * nz - (sx * ny - sy * nx);
+      double u0 = hux[p], u1 = huy[p], u2 = huz[p];
+      double ft0, ft1, ft2;
+      tangential.template apply_branch_free<decltype(kAdvance)::value>(nx, ny, nz, vt0, vt1, vt2, meff,
+                                                                      f_spring + f_damp + f_coh, dt, u0, u1, u2,
+                                                                      ft0, ft1, ft2);
+      const bool touching = overlap > 0.0;  // = (state == 2): out of reach means overlap <= -reach
+      hux[p] = touching ? u0 : 0.0;
+      huy[p] = touching ? u1 : 0.0;
+      huz[p] = touching ? u2 : 0.0;
+      const double fs = touching ? f_spring : 0.0, fd = touching ? f_damp : 0.0;
+      ft0 = touching ? ft0 : 0.0;
+      ft1 = touching ? ft1 : 0.0;
+      ft2 = touching ? ft2 : 0.0;
+      fsp[p] = fs;
+      fdp[p] = fd;
+      const double fn = fs + fd + f_coh;  // f_coh is 0 out of reach
+      pFx[p] = fn * nx + ft0;
+      pFy[p] = fn * ny + ft1;
+      pFz[p] = fn * nz + ft2;
+      pTx[p] = ny * ft2 - nz * ft1;
+      pTy[p] = nz * ft0 - nx * ft2;
+      pTz[p] = nx * ft1 - ny * ft0;
+    };
     auto forces_and_history = [&](auto kAdvance) {
+      if constexpr (Cohesion::enabled) {
+        // 1a. Geometry; 1b. cohesion (scalar: exp does not vectorise bit
+        // for bit); 1c. the contact forces.
+#pragma omp simd reduction(max : max_overlap)
+        for (std::size_t p = p0; p < p1; ++p) {
+          double nx, ny, nz, overlap;
+          geometry(p, nx, ny, nz, overlap);
+          max_overlap = overlap > max_overlap ? overlap : max_overlap;
+        }
+        for (std::size_t p = p0; p < p1; ++p)
+          fcp[p] = st[p] != 0 && cohesion.in_range(povl[p]) ? cohesion.force(povl[p]) : 0.0;
 #pragma omp simd
-      for (std::size_t p = p0; p < p1; ++p) {
-        const std::uint32_t a = pa[p], bb = pb[p];
-        const double nx = pnx[p], ny = pny[p], nz = pnz[p];
-        const double overlap = povl[p];
-        const double meff = pmeff[p];
-        const double vx = pvx[a] - pvx[bb];
-        const double vy = pvy[a] - pvy[bb];
-        const double vz = pvz[a] - pvz[bb];
-        const double vn = vx * nx + vy * ny + vz * nz;
-        const double f_spring = normal.spring(overlap);
-        const double f_damp = normal.damping(meff, vn);
-        const double f_coh = Cohesion::enabled ? fcp[p] : 0.0;
-        // R_a w_a + R_b w_b in the a, b order.
-        const double ra = prad[a], rb = prad[bb];
-        const double sx = ra * pwx[a] + rb * pwx[bb], sy = ra * pwy[a] + rb * pwy[bb],
-                     sz = ra * pwz[a] + rb * pwz[bb];
-        const double vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
-                     vt2 = vz - vn * nz - (sx * ny - sy * nx);
-        double u0 = hux[p], u1 = huy[p], u2 = huz[p];
-        double ft0, ft1, ft2;
-        tangential.template apply_branch_free<decltype(kAdvance)::value>(nx, ny, nz, vt0, vt1, vt2, meff,
-                                                                        f_spring + f_damp + f_coh, dt, u0, u1, u2,
-                                                                        ft0, ft1, ft2);
-        const bool touching = overlap > 0.0;  // = (state == 2): out of reach means overlap <= -reach
-        hux[p] = touching ? u0 : 0.0;
-        huy[p] = touching ? u1 : 0.0;
-        huz[p] = touching ? u2 : 0.0;
-        const double fs = touching ? f_spring : 0.0, fd = touching ? f_damp : 0.0;
-        ft0 = touching ? ft0 : 0.0;
-        ft1 = touching ? ft1 : 0.0;
-        ft2 = touching ? ft2 : 0.0;
-        fsp[p] = fs;
-        fdp[p] = fd;
-        pftx[p] = ft0;
-        pfty[p] = ft1;
-        pftz[p] = ft2;
-        const double fn = fs + fd + f_coh;  // f_coh is 0 out of reach
-        pFx[p] = fn * nx + ft0;
-        pFy[p] = fn * ny + ft1;
-        pFz[p] = fn * nz + ft2;
-        pTx[p] = ny * ft2 - nz * ft1;
-        pTy[p] = nz * ft0 - nx * ft2;
-        pTz[p] = nx * ft1 - ny * ft0;
+        for (std::size_t p = p0; p < p1; ++p) contact(p, pnx[p], pny[p], pnz[p], povl[p], fcp[p], kAdvance);
+      } else {
+        // 1a + 1c in one loop.
+#pragma omp simd reduction(max : max_overlap)
+        for (std::size_t p = p0; p < p1; ++p) {
+          double nx, ny, nz, overlap;
+          geometry(p, nx, ny, nz, overlap);
+          max_overlap = overlap > max_overlap ? overlap : max_overlap;
+          contact(p, nx, ny, nz, overlap, 0.0, kAdvance);
+        }
       }
     };
     if (req_.advance_history) forces_and_history(std::true_type{});
@@ -455,9 +465,9 @@ class Sweep {
     const double* __restrict pnx = pf.nx.data();
     const double* __restrict pny = pf.ny.data();
     const double* __restrict pnz = pf.nz.data();
-    const double* __restrict pftx = pf.ftx.data();
-    const double* __restrict pfty = pf.fty.data();
-    const double* __restrict pftz = pf.ftz.data();
+    const double* __restrict pFx = pf.fx.data();
+    const double* __restrict pFy = pf.fy.data();
+    const double* __restrict pFz = pf.fz.data();
     const double* __restrict pTx = pf.tx.data();
     const double* __restrict pTy = pf.ty.data();
     const double* __restrict pTz = pf.tz.data();
@@ -473,14 +483,19 @@ class Sweep {
     for (std::size_t p = p0; p < p1; ++p) {
       const std::uint32_t a = pa[p], bb = pb[p];
       const double ddx = sdx[a] - sdx[bb], ddy = sdy[a] - sdy[bb], ddz = sdz[a] - sdz[bb];
-      const double along = pnx[p] * ddx + pny[p] * ddy + pnz[p] * ddz;
-      w_spring += fsp[p] * along;
-      w_damp += fdp[p] * along;
-      if constexpr (Cohesion::enabled) w_coh += fcp[p] * along;
-      // Torque -R (n x ft) on each grain: its work -(n x ft) . (R_a dth_a + R_b dth_b).
+      const double nx = pnx[p], ny = pny[p], nz = pnz[p];
+      const double along = nx * ddx + ny * ddy + nz * ddz;
+      const double fs = fsp[p], fd = fdp[p], fc = Cohesion::enabled ? fcp[p] : 0.0;
+      w_spring += fs * along;
+      w_damp += fd * along;
+      if constexpr (Cohesion::enabled) w_coh += fc * along;
+      // The tangential force ft = F_ab - fn n (to round-off), and the torque
+      // -R (n x ft) on each grain: its work -(n x ft) . (R_a dth_a + R_b dth_b).
+      const double fn = fs + fd + fc;
+      const double ftx = pFx[p] - fn * nx, fty = pFy[p] - fn * ny, ftz = pFz[p] - fn * nz;
       const double ra = prad[a], rb = prad[bb];
       const double rx = ra * sax[a] + rb * sax[bb], ry = ra * say[a] + rb * say[bb], rz = ra * saz[a] + rb * saz[bb];
-      w_tan += pftx[p] * ddx + pfty[p] * ddy + pftz[p] * ddz - (pTx[p] * rx + pTy[p] * ry + pTz[p] * rz);
+      w_tan += ftx * ddx + fty * ddy + ftz * ddz - (pTx[p] * rx + pTy[p] * ry + pTz[p] * rz);
     }
     EnergyTally& t = scratch_.partial[b];
     t.work_normal_spring = w_spring;

@@ -216,7 +216,7 @@ void NeighbourList::plan_sweep(const GrainStore& grains, Owns&& owns) {
 void PairForces::resize(std::size_t pairs) {
   state.assign(pairs, 0);
   for (std::vector<double>* v :
-       {&f_spring, &f_damp, &f_cohesion, &nx, &ny, &nz, &ftx, &fty, &ftz, &fx, &fy, &fz, &tx, &ty, &tz, &overlap})
+       {&f_spring, &f_damp, &f_cohesion, &nx, &ny, &nz, &fx, &fy, &fz, &tx, &ty, &tz, &overlap})
     v->assign(pairs, 0.0);
   dx.clear();  // allocated by the first virial evaluation
   dy.clear();

@@ -38,7 +38,6 @@ struct PairForces {
   std::vector<std::uint8_t> state;  // 0 out of reach, 1 cohesion only, 2 touching
   std::vector<double> f_spring, f_damp, f_cohesion;  // scalars along n
   std::vector<double> nx, ny, nz;                    // unit normal, a from b
-  std::vector<double> ftx, fty, ftz;                 // tangential force on a
   std::vector<double> fx, fy, fz;                    // the whole pair force on a: (fs + fd + fc) n + ft
   std::vector<double> tx, ty, tz;                    // n x ft (each grain's torque is -R n x ft)
   std::vector<double> overlap;                       // radsum - |r_ab| (in reach)
