@@ -370,18 +370,12 @@ class Sweep {
     double* __restrict sax = scratch_.dax.data();
     double* __restrict say = scratch_.day.data();
     double* __restrict saz = scratch_.daz.data();
-    double work_gravity = 0.0, pending = 0.0, telescoping = 0.0;
-    const std::size_t end = std::min(g.size(), (b + 1) * kSweepBlock);
-    for (std::size_t i = b * kSweepBlock; i < end; ++i) {
+    const std::size_t begin = b * kSweepBlock, end = std::min(g.size(), (b + 1) * kSweepBlock);
+    // 2a. The sums over slots, in neighbour-id order.
+    for (std::size_t i = begin; i < end; ++i) {
       if constexpr (kVirial) for (int k = 0; k < 9; ++k) virial[9 * i + k] = 0.0;
-      if (pfrozen[i]) {
-        pfx[i] = pfy[i] = pfz[i] = 0.0;
-        ptx_[i] = pty_[i] = ptz_[i] = 0.0;
-        sdx[i] = sdy[i] = sdz[i] = sax[i] = say[i] = saz[i] = 0.0;
-        continue;
-      }
       double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
-      for (std::size_t s = soff[i]; s < soff[i + 1]; ++s) {
+      for (std::size_t s = soff[i]; s < soff[i + 1]; ++s) {  // frozen grains have no slots
         const std::uint32_t slot = spair[s];
         const std::uint32_t p = slot & ~NeighbourList::kSlotIsB;
         const double sign = (slot & NeighbourList::kSlotIsB) ? -1.0 : 1.0;
@@ -399,26 +393,36 @@ class Sweep {
             for (int c = 0; c < 3; ++c) virial[9 * i + 3 * a + c] += 0.5 * d[a] * f[c];
         }
       }
-      const double mi = pmass[i], ri = prad[i];
-      const double gx = mi * gravity[0], gy = mi * gravity[1], gz = mi * gravity[2];
-      fx += gx;
-      fy += gy;
-      fz += gz;
-      tx *= -ri;  // torque -R_i n x ft on both grains of a pair
-      ty *= -ri;
-      tz *= -ri;
       pfx[i] = fx;
       pfy[i] = fy;
       pfz[i] = fz;
       ptx_[i] = tx;
       pty_[i] = ty;
       ptz_[i] = tz;
-
+    }
+    // 2b. Gravity, the torque -R_i n x ft (the same on both grains of a
+    //     pair), the energy terms and the kick, grain by grain in a vector
+    //     loop; frozen grains get no force, torque or displacement.
+    double work_gravity = 0.0, pending = 0.0, telescoping = 0.0;
+#pragma omp simd reduction(+ : work_gravity, pending, telescoping)
+    for (std::size_t i = begin; i < end; ++i) {
+      const bool live = !pfrozen[i];
+      const double mi = pmass[i], ri = prad[i];
+      const double gx = live ? mi * gravity[0] : 0.0, gy = live ? mi * gravity[1] : 0.0,
+                   gz = live ? mi * gravity[2] : 0.0;
+      const double fx = pfx[i] + gx, fy = pfy[i] + gy, fz = pfz[i] + gz;
+      const double tx = ptx_[i] * -ri, ty = pty_[i] * -ri, tz = ptz_[i] * -ri;
+      pfx[i] = fx;
+      pfy[i] = fy;
+      pfz[i] = fz;
+      ptx_[i] = tx;
+      pty_[i] = ty;
+      ptz_[i] = tz;
       // Energy budget: work over the trapezoid halves that meet at this
       // evaluation, 1/2 F_k . (dx_{k-1} + dx_k) with dx_k = dt v_{k+1/2};
       // before the first step only the half ahead counts, and v is v_0.
-      const double vxi = pvx[i], vyi = pvy[i], vzi = pvz[i];
-      const double wxi = pwx[i], wyi = pwy[i], wzi = pwz[i];
+      const double vxi = live ? pvx[i] : 0.0, vyi = live ? pvy[i] : 0.0, vzi = live ? pvz[i] : 0.0;
+      const double wxi = live ? pwx[i] : 0.0, wyi = live ? pwy[i] : 0.0, wzi = live ? pwz[i] : 0.0;
       const double inv_m = 1.0 / mi, inv_i = 1.0 / (kInertiaFactor * mi * ri * ri);
       const double half = setup ? 0.5 : 1.0;
       const double cm = 0.5 * dt * dt * inv_m, ci = 0.5 * dt * dt * inv_i;
@@ -436,7 +440,7 @@ class Sweep {
       pending += 0.5 * (fx * (dt * vxi + nm * fx) + fy * (dt * vyi + nm * fy) + fz * (dt * vzi + nm * fz)) +
                  0.5 * (tx * (dt * wxi + ni * tx) + ty * (dt * wyi + ni * ty) + tz * (dt * wzi + ni * tz));
       telescoping += 0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
-      if (kick) {  // the closing half kick of velocity Verlet (integrator.cpp's arithmetic)
+      if (kick && live) {  // the closing half kick of velocity Verlet (integrator.cpp's arithmetic)
         const double kick_m = 0.5 * dt / mi, kick_i = 0.5 * dt / kInertiaFactor / (ri * ri * mi);
         pvx[i] = vxi + kick_m * fx;
         pvy[i] = vyi + kick_m * fy;
