@@ -256,29 +256,26 @@ class Sweep {
       pTy[p] = nz * ft0 - nx * ft2;
       pTz[p] = nx * ft1 - ny * ft0;
     };
+    // In chunks that stay in L1: 1a. geometry; 1b. cohesion (scalar: exp
+    // does not vectorise bit for bit); 1c. the contact forces. (One loop
+    // for all three spills registers: it is slower.)
     auto forces_and_history = [&](auto kAdvance) {
-      if constexpr (Cohesion::enabled) {
-        // 1a. Geometry; 1b. cohesion (scalar: exp does not vectorise bit
-        // for bit); 1c. the contact forces.
+      constexpr std::size_t kChunk = 128;
+      for (std::size_t c0 = p0; c0 < p1; c0 += kChunk) {
+        const std::size_t c1 = std::min(p1, c0 + kChunk);
 #pragma omp simd reduction(max : max_overlap)
-        for (std::size_t p = p0; p < p1; ++p) {
+        for (std::size_t p = c0; p < c1; ++p) {
           double nx, ny, nz, overlap;
           geometry(p, nx, ny, nz, overlap);
           max_overlap = overlap > max_overlap ? overlap : max_overlap;
         }
-        for (std::size_t p = p0; p < p1; ++p)
-          fcp[p] = st[p] != 0 && cohesion.in_range(povl[p]) ? cohesion.force(povl[p]) : 0.0;
+        if constexpr (Cohesion::enabled) {
+          for (std::size_t p = c0; p < c1; ++p)
+            fcp[p] = st[p] != 0 && cohesion.in_range(povl[p]) ? cohesion.force(povl[p]) : 0.0;
+        }
 #pragma omp simd
-        for (std::size_t p = p0; p < p1; ++p) contact(p, pnx[p], pny[p], pnz[p], povl[p], fcp[p], kAdvance);
-      } else {
-        // 1a + 1c in one loop.
-#pragma omp simd reduction(max : max_overlap)
-        for (std::size_t p = p0; p < p1; ++p) {
-          double nx, ny, nz, overlap;
-          geometry(p, nx, ny, nz, overlap);
-          max_overlap = overlap > max_overlap ? overlap : max_overlap;
-          contact(p, nx, ny, nz, overlap, 0.0, kAdvance);
-        }
+        for (std::size_t p = c0; p < c1; ++p)
+          contact(p, pnx[p], pny[p], pnz[p], povl[p], Cohesion::enabled ? fcp[p] : 0.0, kAdvance);
       }
     };
     if (req_.advance_history) forces_and_history(std::true_type{});
