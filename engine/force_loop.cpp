@@ -52,7 +52,9 @@ struct Laws {
 // after a barrier instead. Each block's arithmetic is the same whichever
 // thread runs it and whenever, and sums are kept per block and added in
 // block order: nothing depends on the thread count.
-template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial>
+// kUniform: every grain has the radius list.uniform_radius() (the paper's
+// monodisperse grains): a constant instead of a gather, the same arithmetic.
+template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform>
 class Sweep {
  public:
   Sweep(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in, const ForceRequest& req,
@@ -60,7 +62,8 @@ class Sweep {
       : g_(g), list_(list), box_(box), req_(req), scratch_(scratch),
         normal_(laws_in.normal),
         tangential_{laws_in.kt, laws_in.gamma_t, laws_in.mu},
-        reach_(laws_in.reach) {
+        reach_(laws_in.reach),
+        uniform_radius_(list.uniform_radius()) {
     if constexpr (Cohesion::enabled) cohesion_ = laws_in.cohesion;
   }
 
@@ -187,6 +190,8 @@ class Sweep {
     double* __restrict pdx = kVirial ? pf.dx.data() : nullptr;
     double* __restrict pdy = kVirial ? pf.dy.data() : nullptr;
     double* __restrict pdz = kVirial ? pf.dz.data() : nullptr;
+    const double uniform_radius = uniform_radius_;
+    auto radius = [&](std::uint32_t i) { return kUniform ? uniform_radius : prad[i]; };
     const std::size_t p0 = pair_begin(b), p1 = pair_end(b);
     double max_overlap = 0.0;
     // Geometry of pair p: the unit normal n (a from b), the overlap, the state.
@@ -196,7 +201,7 @@ class Sweep {
       const double dy = box.image_near_y(py[a] - py[bb]);
       const double dz = pz[a] - pz[bb];
       const double rsq = dx * dx + dy * dy + dz * dz;
-      const double radsum = prad[a] + prad[bb];
+      const double radsum = radius(a) + radius(bb);
       const double interact = radsum + reach;
       const double r = std::sqrt(rsq);
       const double rinv = 1.0 / r;
@@ -228,7 +233,7 @@ class Sweep {
       const double f_spring = normal.spring(overlap);
       const double f_damp = normal.damping(meff, vn);
       // R_a w_a + R_b w_b in the a, b order.
-      const double ra = prad[a], rb = prad[bb];
+      const double ra = radius(a), rb = radius(bb);
       const double sx = ra * pwx[a] + rb * pwx[bb], sy = ra * pwy[a] + rb * pwy[bb],
                    sz = ra * pwz[a] + rb * pwz[bb];
       const double vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
@@ -478,6 +483,7 @@ class Sweep {
     const double* __restrict sax = scratch_.dax.data();
     const double* __restrict say = scratch_.day.data();
     const double* __restrict saz = scratch_.daz.data();
+    const double uniform_radius = uniform_radius_;
     const std::size_t p0 = pair_begin(b), p1 = pair_end(b);
     double w_spring = 0.0, w_damp = 0.0, w_coh = 0.0, w_tan = 0.0;
 #pragma omp simd reduction(+ : w_spring, w_damp, w_coh, w_tan)
@@ -494,7 +500,7 @@ class Sweep {
       // -R (n x ft) on each grain: its work -(n x ft) . (R_a dth_a + R_b dth_b).
       const double fn = fs + fd + fc;
       const double ftx = pFx[p] - fn * nx, fty = pFy[p] - fn * ny, ftz = pFz[p] - fn * nz;
-      const double ra = prad[a], rb = prad[bb];
+      const double ra = kUniform ? uniform_radius : prad[a], rb = kUniform ? uniform_radius : prad[bb];
       const double rx = ra * sax[a] + rb * sax[bb], ry = ra * say[a] + rb * say[bb], rz = ra * saz[a] + rb * saz[bb];
       w_tan += ftx * ddx + fty * ddy + ftz * ddz - (pTx[p] * rx + pTy[p] * ry + pTz[p] * rz);
     }
@@ -514,17 +520,18 @@ class Sweep {
   laws::TangentialHistory<kDamped> tangential_;
   Cohesion cohesion_{};
   double reach_;
+  double uniform_radius_;
 };
 
-template <class Cohesion, bool kDamped>
-EnergyTally dispatch_measure(GrainStore& g, NeighbourList& l, const Box& b, const Laws& laws_in,
-                             const ForceRequest& r) {
-  static thread_local ForceScratch scratch;
-  const bool virial = r.virial != nullptr;
-  if (r.measure && virial) return Sweep<Cohesion, kDamped, true, true>(g, l, b, laws_in, r, scratch).run();
-  if (r.measure) return Sweep<Cohesion, kDamped, true, false>(g, l, b, laws_in, r, scratch).run();
-  if (virial) return Sweep<Cohesion, kDamped, false, true>(g, l, b, laws_in, r, scratch).run();
-  return Sweep<Cohesion, kDamped, false, false>(g, l, b, laws_in, r, scratch).run();
+// with_flags(f, b1, b2, ...) calls f(std::bool_constant<b1>{}, std::bool_constant<b2>{}, ...).
+template <class F>
+EnergyTally with_flags(F&& f) {
+  return f();
+}
+template <class F, class... Bools>
+EnergyTally with_flags(F&& f, bool first, Bools... rest) {
+  if (first) return with_flags([&](auto... tail) { return f(std::true_type{}, tail...); }, rest...);
+  return with_flags([&](auto... tail) { return f(std::false_type{}, tail...); }, rest...);
 }
 
 }  // namespace
@@ -538,16 +545,18 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
                      p.gamma_t,
                      p.mu,
                      p.cohesion_reach()};
-  // Kernels are specialised so that a scene without cohesion or tangential
-  // damping runs code that does not evaluate them at all.
-  if (p.has_cohesion()) {
-    if (p.has_tangential_damping())
-      return dispatch_measure<laws::GaussianCohesion, true>(grains, list, box, laws_in, request);
-    return dispatch_measure<laws::GaussianCohesion, false>(grains, list, box, laws_in, request);
-  }
-  if (p.has_tangential_damping())
-    return dispatch_measure<laws::NoCohesion, true>(grains, list, box, laws_in, request);
-  return dispatch_measure<laws::NoCohesion, false>(grains, list, box, laws_in, request);
+  // Kernels are specialised so that a scene without cohesion, tangential
+  // damping or size dispersion runs code that does not evaluate them at all.
+  static thread_local ForceScratch scratch;
+  return with_flags(
+      [&](auto cohesive, auto damped, auto measure, auto virial, auto uniform) {
+        using Cohesion = std::conditional_t<decltype(cohesive)::value, laws::GaussianCohesion, laws::NoCohesion>;
+        return Sweep<Cohesion, decltype(damped)::value, decltype(measure)::value, decltype(virial)::value,
+                     decltype(uniform)::value>(grains, list, box, laws_in, request, scratch)
+            .run();
+      },
+      p.has_cohesion(), p.has_tangential_damping(), request.measure, request.virial != nullptr,
+      list.uniform_radius() > 0.0);
 }
 
 }  // namespace plugflow

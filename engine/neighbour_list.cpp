@@ -179,6 +179,8 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
     }
   }
   plan_sweep(grains, owns);
+  min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
+  uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
   ++builds_;
 }
 

@@ -90,11 +90,16 @@ class NeighbourList {
     return pair_a[p] == owner ? pair_b[p] : pair_a[p];
   }
   std::size_t pair_of_slot(std::size_t s) const { return slot_pair[s] & ~kSlotIsB; }
+  // The radius every grain has, or 0 if they differ (at the last build).
+  double uniform_radius() const { return uniform_radius_; }
+  double min_radius() const { return min_radius_; }
 
  private:
   template <class Owns>
   void plan_sweep(const GrainStore& grains, Owns&& owns);
   std::int64_t builds_ = 0;
+  double uniform_radius_ = 0.0;
+  double min_radius_ = 0.0;
 };
 
 // Order that groups frozen grains first, then mobile grains by cell, ties by id.

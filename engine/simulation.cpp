@@ -94,11 +94,12 @@ void Simulation::account(const EnergyTally& tally) {
 }
 
 void Simulation::check_health(const EnergyTally& tally) const {
+  const double min_diameter = grains.size() > 0 ? 2.0 * list.min_radius() : 1.0;
+  const bool finite = std::isfinite(tally.work_total()) && std::isfinite(tally.telescoping);
+  if (finite && tally.max_overlap <= settings.runaway_overlap * min_diameter) return;  // every step: keep it cheap
   std::ostringstream why;
   const double limit = collision_estimates(params, 1.0, settings.dt).stability_limit;
-  double min_diameter = 1.0;
-  if (!grains.radius.empty()) min_diameter = 2.0 * *std::min_element(grains.radius.begin(), grains.radius.end());
-  if (!std::isfinite(tally.work_total()) || !std::isfinite(tally.telescoping)) {
+  if (!finite) {
     why << "non-finite forces or velocities (NaN or infinity) at step " << step << " (t = " << time()
         << " tau, dt = " << settings.dt << "; stability limit " << limit << " as `plugflow check` predicts)"
         << ": the time step is too large for the contact law, or the input state is broken";

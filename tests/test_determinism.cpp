@@ -4,6 +4,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <cmath>
 #include <numeric>
 #include <random>
 
@@ -29,25 +30,38 @@ std::vector<double> state_by_id(const Simulation& sim) {
 }
 
 // A pile of 400 grains settled for 6 tau without tilt: dense, about 1.5
-// contacts per grain. Built once.
-const GrainStore& settled_pile() {
-  static const GrainStore store = [] {
+// contacts per grain. Built once. polydisperse: mobile radii shrunk by 0 to
+// 15% (mass as r^3) before it settles, so the kernel for unequal radii runs
+// rather than the one for a single radius.
+const GrainStore& settled_pile(bool polydisperse) {
+  auto settle = [](bool shrink) {
     Simulation sim = falling_pile(400, 0.0);
     sim.settings.angle_deg = 0.0;
+    if (shrink) {
+      for (std::size_t i = 0; i < sim.grains.size(); ++i) {
+        if (sim.grains.frozen[i]) continue;
+        const double f = 1.0 - 0.15 * (0.5 + 0.5 * std::sin(1.7 * static_cast<double>(sim.grains.id[i])));
+        sim.grains.radius[i] *= f;
+        sim.grains.mass[i] *= f * f * f;
+      }
+    }
     sim.setup();
     while (sim.time() < 6.0) sim.advance();
     return sim.grains;
-  }();
-  return store;
+  };
+  static const GrainStore mono = settle(false);
+  static const GrainStore poly = settle(true);
+  return polydisperse ? poly : mono;
 }
 
 // Tilts the settled pile to 24 degrees and runs it for `steps`.
-std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion) {
+std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion,
+                             bool polydisperse = false) {
   omp_set_num_threads(threads);
   const std::size_t threshold = parallel_threshold();
   parallel_threshold() = 0;  // thread even this small pile
   Simulation sim = falling_pile(0, cohesion);
-  sim.grains = settled_pile();
+  sim.grains = settled_pile(polydisperse);
   sim.params.gamma_t = 10.0;
   if (shuffle) {
     std::vector<std::size_t> order(sim.grains.size());
@@ -70,11 +84,15 @@ std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, doub
 }  // namespace
 
 TEST_CASE("determinism: 1 and 2 threads give bitwise the same dense pile after 1000 steps") {
-  for (double cohesion : {0.0, 0.8}) {
-    const std::vector<double> one = run_pile(1, false, 1000, cohesion);
-    const std::vector<double> two = run_pile(2, false, 1000, cohesion);
-    REQUIRE(one.size() == two.size());
-    CHECK(std::equal(one.begin(), one.end(), two.begin()));
+  for (bool polydisperse : {false, true}) {
+    for (double cohesion : {0.0, 0.8}) {
+      CAPTURE(polydisperse);
+      CAPTURE(cohesion);
+      const std::vector<double> one = run_pile(1, false, 1000, cohesion, polydisperse);
+      const std::vector<double> two = run_pile(2, false, 1000, cohesion, polydisperse);
+      REQUIRE(one.size() == two.size());
+      CHECK(std::equal(one.begin(), one.end(), two.begin()));
+    }
   }
 }
 
