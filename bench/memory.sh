@@ -20,10 +20,10 @@ plugflow=${PLUGFLOW:-$root/build/plugflow}
 source "$root/bench/common.sh"
 states=${STATES:-/tmp/plugflow_bench_states}
 steps=${1:-300}
-# OpenMP threads sleep when they wait (spinning threads on a shared 2-core
-# machine made 2 threads 7x slower than 1); export OMP_WAIT_POLICY=ACTIVE to
-# measure spinning.
-export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
+# OpenMP's own wait policy (threads spin briefly, then sleep), as a user
+# gets it. On a machine shared with other work export OMP_WAIT_POLICY=PASSIVE
+# (spinning threads that share a core with another process run several times
+# slower); the policy is written into the results.
 [[ -x /usr/bin/time ]] || { echo "memory.sh: needs /usr/bin/time (apt-get install -y time)" >&2; exit 2; }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

@@ -1,0 +1,60 @@
+// The machine's peaks that bound the force kernel (bench/README.md, "How far
+// from the hardware"): AVX-512 FMA throughput, vector gathers from an L1- and
+// an L2-sized array, and the latency of a vector sqrt / div.
+//
+//   build/bench/machine_peak
+//
+// Needs a build for a CPU with AVX-512 (PLUGFLOW_NATIVE=ON on such a CPU).
+#ifndef __AVX512F__
+#include <cstdio>
+int main() {
+  std::puts("machine_peak: built without AVX-512 (PLUGFLOW_NATIVE=OFF or an older CPU): nothing to measure");
+  return 0;
+}
+#else
+#include <immintrin.h>
+#include <chrono>
+#include <cstdio>
+#include <cstdint>
+#include <vector>
+#include <random>
+static double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+int main() {
+  // 1. FMA throughput: 16 independent zmm accumulators.
+  {
+    __m512d a0=_mm512_set1_pd(1),a1=a0,a2=a0,a3=a0,a4=a0,a5=a0,a6=a0,a7=a0,a8=a0,a9=a0,a10=a0,a11=a0,a12=a0,a13=a0,a14=a0,a15=a0;
+    const __m512d m=_mm512_set1_pd(0.9999999), c=_mm512_set1_pd(1e-7);
+    const long n=200000000; double t0=now();
+    for(long i=0;i<n;i++){
+#define F(x) x=_mm512_fmadd_pd(x,m,c);
+      F(a0)F(a1)F(a2)F(a3)F(a4)F(a5)F(a6)F(a7)F(a8)F(a9)F(a10)F(a11)F(a12)F(a13)F(a14)F(a15)
+      asm volatile("" : "+v"(a0),"+v"(a1),"+v"(a2),"+v"(a3),"+v"(a4),"+v"(a5),"+v"(a6),"+v"(a7));
+      asm volatile("" : "+v"(a8),"+v"(a9),"+v"(a10),"+v"(a11),"+v"(a12),"+v"(a13),"+v"(a14),"+v"(a15));
+    }
+    double t=now()-t0; __m512d s=_mm512_add_pd(a0,a15);
+    printf("fma zmm: %.2f G instr/s = %.1f GFLOP/s per core (%g)\n", n*16/t/1e9, n*16*16/t/1e9, _mm512_reduce_add_pd(s));
+  }
+  // 2. gather throughput from an L1/L2-resident array (8 doubles per vgatherqpd).
+  for (std::size_t kb : {32, 1024}) {
+    std::size_t len = kb*1024/8; std::vector<double> data(len, 1.0); std::vector<std::int64_t> idx(4096);
+    std::mt19937_64 rng(1); for (auto& v : idx) v = rng() % len;
+    __m512d acc0=_mm512_setzero_pd(),acc1=acc0,acc2=acc0,acc3=acc0; const long reps=200000; double t0=now();
+    for (long r=0;r<reps;r++) for (int k=0;k<4096;k+=32) {
+      acc0=_mm512_add_pd(acc0,_mm512_i64gather_pd(_mm512_loadu_si512(&idx[k]),data.data(),8));
+      acc1=_mm512_add_pd(acc1,_mm512_i64gather_pd(_mm512_loadu_si512(&idx[k+8]),data.data(),8));
+      acc2=_mm512_add_pd(acc2,_mm512_i64gather_pd(_mm512_loadu_si512(&idx[k+16]),data.data(),8));
+      acc3=_mm512_add_pd(acc3,_mm512_i64gather_pd(_mm512_loadu_si512(&idx[k+24]),data.data(),8));
+    }
+    double t=now()-t0; double g=reps*4096.0/8;
+    printf("gather zmm (%zu KiB array): %.2f G gathers/s = %.1f G doubles/s (%g)\n", kb, g/t/1e9, 8*g/t/1e9, _mm512_reduce_add_pd(_mm512_add_pd(_mm512_add_pd(acc0,acc1),_mm512_add_pd(acc2,acc3))));
+  }
+  // 3. sqrt and div throughput (zmm), independent.
+  {
+    __m512d x0=_mm512_set1_pd(2),x1=x0,x2=x0,x3=x0; const __m512d one=_mm512_set1_pd(1.0000001);
+    const long n=50000000; double t0=now();
+    for(long i=0;i<n;i++){ x0=_mm512_sqrt_pd(_mm512_mul_pd(x0,one)); x1=_mm512_sqrt_pd(_mm512_mul_pd(x1,one)); x2=_mm512_div_pd(one,x2); x3=_mm512_div_pd(one,x3);}
+    double t=now()-t0;
+    printf("sqrt, div zmm latency (dependent chains): %.2f ns per iteration of x = sqrt(x * c) (%g)\n", t/n*1e9, _mm512_reduce_add_pd(_mm512_add_pd(_mm512_add_pd(x0,x1),_mm512_add_pd(x2,x3))));
+  }
+}
+#endif
