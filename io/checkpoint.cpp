@@ -11,6 +11,9 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <limits>
+#include <streambuf>
+#include <utility>
 #include <fstream>
 #include <sstream>
 #include <system_error>
@@ -64,18 +67,29 @@ namespace {
 constexpr char kMagic[16] = "PLUGFLOW-CKPT\n";
 
 // FNV-1a over 64-bit words (then the tail bytes): detects flipped bytes and
-// truncation at about 1 GB/s.
-std::uint64_t checksum(const std::string& bytes) {
-  std::uint64_t h = 1469598103934665603ULL;
-  const std::size_t words = bytes.size() / 8;
-  for (std::size_t k = 0; k < words; ++k) {
-    std::uint64_t w;
-    std::memcpy(&w, bytes.data() + 8 * k, 8);
-    h = (h ^ w) * 1099511628211ULL;
+// truncation at about 1 GB/s. Fed in pieces whose sizes are multiples of 8
+// (all but the last), it gives the same value as over the whole.
+class Checksum {
+ public:
+  void add(const char* data, std::size_t size) {
+    const std::size_t words = size / 8;
+    for (std::size_t k = 0; k < words; ++k) {
+      std::uint64_t w;
+      std::memcpy(&w, data + 8 * k, 8);
+      h_ = (h_ ^ w) * 1099511628211ULL;
+    }
+    for (std::size_t k = 8 * words; k < size; ++k) h_ = (h_ ^ static_cast<unsigned char>(data[k])) * 1099511628211ULL;
   }
-  for (std::size_t k = 8 * words; k < bytes.size(); ++k)
-    h = (h ^ static_cast<unsigned char>(bytes[k])) * 1099511628211ULL;
-  return h;
+  std::uint64_t value() const { return h_; }
+
+ private:
+  std::uint64_t h_ = 1469598103934665603ULL;
+};
+
+std::uint64_t checksum(const std::string& bytes) {
+  Checksum c;
+  c.add(bytes.data(), bytes.size());
+  return c.value();
 }
 
 template <class T>
@@ -100,6 +114,62 @@ void write_all(int fd, const char* data, std::size_t size, const std::string& pa
     done += static_cast<std::size_t>(n);
   }
 }
+
+// The payload goes to the file through this buffer as cereal writes it,
+// summed on the way, so a checkpoint never holds a second copy of the state
+// in memory (for 125000 grains that copy was 800 B per grain of peak).
+class ChecksummedFileBuffer : public std::streambuf {
+ public:
+  ChecksummedFileBuffer(int fd, std::string path, std::size_t limit)
+      : fd_(fd), path_(std::move(path)), limit_(limit), buffer_(kSize) {
+    setp(buffer_.data(), buffer_.data() + buffer_.size());
+  }
+  // Writes what is buffered; returns the payload's size and checksum.
+  std::pair<std::uint64_t, std::uint64_t> finish() {
+    flush_buffer();
+    return {written_, sum_.value()};
+  }
+
+ protected:
+  int_type overflow(int_type c) override {
+    flush_buffer();
+    if (!traits_type::eq_int_type(c, traits_type::eof())) {
+      *pptr() = traits_type::to_char_type(c);
+      pbump(1);
+    }
+    return traits_type::not_eof(c);
+  }
+  std::streamsize xsputn(const char* data, std::streamsize n) override {
+    std::streamsize done = 0;
+    while (done < n) {
+      if (pptr() == epptr()) flush_buffer();
+      const std::streamsize room = epptr() - pptr();
+      const std::streamsize take = std::min(room, n - done);
+      std::memcpy(pptr(), data + done, static_cast<std::size_t>(take));
+      pbump(static_cast<int>(take));
+      done += take;
+    }
+    return n;
+  }
+
+ private:
+  static constexpr std::size_t kSize = 1 << 20;  // a multiple of 8, for the checksum
+  void flush_buffer() {
+    const std::size_t size = static_cast<std::size_t>(pptr() - pbase());
+    if (size == 0) return;
+    sum_.add(pbase(), size);
+    const std::size_t allowed = limit_ > written_ ? limit_ - written_ : 0;
+    write_all(fd_, pbase(), size, path_, allowed);
+    written_ += size;
+    setp(buffer_.data(), buffer_.data() + buffer_.size());
+  }
+  int fd_;
+  std::string path_;
+  std::size_t limit_;
+  std::vector<char> buffer_;
+  Checksum sum_;
+  std::uint64_t written_ = 0;
+};
 
 void sync_directory(const fs::path& dir) {
   const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
@@ -147,19 +217,16 @@ Simulation restore_checkpoint(CheckpointState state, const ContactParams& params
 }
 
 void write_checkpoint(const std::string& path, const CheckpointState& state) {
-  std::ostringstream payload_stream(std::ios::binary);
-  {
-    cereal::BinaryOutputArchive archive(payload_stream);
-    archive(const_cast<CheckpointState&>(state));
-  }
-  const std::string payload = payload_stream.str();
+  // Header, then the payload as cereal writes it; the payload's size and
+  // checksum, which close the header, are filled in once it is written.
   const std::string stamp = build_stamp();
   std::string header(kMagic, sizeof kMagic);
   append_raw(header, kCheckpointFormatVersion);
   append_raw(header, static_cast<std::uint32_t>(stamp.size()));
   header += stamp;
-  append_raw(header, static_cast<std::uint64_t>(payload.size()));
-  append_raw(header, checksum(payload));
+  const std::size_t size_at = header.size();
+  append_raw(header, std::uint64_t{0});  // payload size
+  append_raw(header, std::uint64_t{0});  // payload checksum
 
   const fs::path target(path);
   std::error_code made;
@@ -172,15 +239,27 @@ void write_checkpoint(const std::string& path, const CheckpointState& state) {
   const int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   if (fd < 0) fail_io("creating checkpoint", temporary.string(), errno);
   // Fault injection for tests: PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC=K makes
-  // the K-th checkpoint of this process run out of disk space half-way.
+  // the K-th checkpoint of this process run out of disk space after its
+  // first 4 KiB of payload.
   static int checkpoints_written = 0;
   ++checkpoints_written;
-  std::size_t limit = payload.size();
+  std::size_t limit = std::numeric_limits<std::size_t>::max();
   if (const char* k = std::getenv("PLUGFLOW_FAILPOINT_CHECKPOINT_ENOSPC"); k && std::atoi(k) == checkpoints_written)
-    limit = payload.size() / 2;
+    limit = 4096;
   try {
     write_all(fd, header.data(), header.size(), temporary.string(), header.size());
-    write_all(fd, payload.data(), payload.size(), temporary.string(), limit);
+    ChecksummedFileBuffer payload(fd, temporary.string(), limit);
+    {
+      std::ostream out(&payload);
+      cereal::BinaryOutputArchive archive(out);
+      archive(const_cast<CheckpointState&>(state));
+    }
+    const auto [size, sum] = payload.finish();
+    char trailer[16];
+    std::memcpy(trailer, &size, 8);
+    std::memcpy(trailer + 8, &sum, 8);
+    if (::pwrite(fd, trailer, sizeof trailer, static_cast<off_t>(size_at)) != static_cast<ssize_t>(sizeof trailer))
+      fail_io("writing checkpoint", temporary.string(), errno);
     if (::fsync(fd) != 0) fail_io("flushing checkpoint", temporary.string(), errno);
   } catch (...) {
     ::close(fd);
