@@ -162,6 +162,7 @@ RunOutcome RunLoop::run() {
   std::vector<double> virial;
   if (sim_.step == 0) {
     write_frame(sim_.initial_virial);
+    std::vector<double>().swap(sim_.initial_virial);  // 72 B per grain, needed only for this frame
     write_observables();
   }
   // A resume at the step where the run stopped as steady stops again.

@@ -75,14 +75,9 @@ class Sweep {
       if (scratch_.ended.size() < blocks) scratch_.ended.resize(blocks);
       for (std::size_t b = 0; b < blocks; ++b) scratch_.ended[b].clear();
     }
+    if constexpr (Cohesion::enabled) list_.forces.f_cohesion.resize(list_.pair_count());
     for (std::vector<double>* v : {&scratch_.dx, &scratch_.dy, &scratch_.dz, &scratch_.dax, &scratch_.day, &scratch_.daz})
       v->resize(n);
-    if constexpr (kVirial) {
-      PairForces& pf = list_.forces;
-      pf.dx.resize(list_.pair_count());
-      pf.dy.resize(list_.pair_count());
-      pf.dz.resize(list_.pair_count());
-    }
 #pragma omp parallel if (n > parallel_threshold())
     {
       const auto [start, end] = range_of_thread(omp_get_thread_num(), omp_get_num_threads());
@@ -174,7 +169,6 @@ class Sweep {
     std::int64_t* __restrict hbegin = list.begin_step.data();
     double* __restrict hheight = list.begin_height.data();
     std::uint8_t* __restrict st = pf.state.data();
-    double* __restrict fsp = pf.f_spring.data();
     double* __restrict fdp = pf.f_damp.data();
     double* __restrict fcp = pf.f_cohesion.data();
     double* __restrict pnx = pf.nx.data();
@@ -187,9 +181,6 @@ class Sweep {
     double* __restrict pTx = pf.tx.data();
     double* __restrict pTy = pf.ty.data();
     double* __restrict pTz = pf.tz.data();
-    double* __restrict pdx = kVirial ? pf.dx.data() : nullptr;
-    double* __restrict pdy = kVirial ? pf.dy.data() : nullptr;
-    double* __restrict pdz = kVirial ? pf.dz.data() : nullptr;
     const double uniform_radius = uniform_radius_;
     auto radius = [&](std::uint32_t i) { return kUniform ? uniform_radius : prad[i]; };
     const std::size_t p0 = pair_begin(b), p1 = pair_end(b);
@@ -214,11 +205,6 @@ class Sweep {
       pnz[p] = nz;
       povl[p] = overlap;
       st[p] = rsq >= interact * interact ? 0 : (overlap > 0.0 ? 2 : 1);
-      if constexpr (kVirial) {
-        pdx[p] = dx;
-        pdy[p] = dy;
-        pdz[p] = dz;
-      }
     };
     // Normal and tangential forces, the history, F_ab and n x ft of pair p;
     // pairs that do not touch get u = 0 and only cohesion.
@@ -251,7 +237,6 @@ class Sweep {
       ft0 = touching ? ft0 : 0.0;
       ft1 = touching ? ft1 : 0.0;
       ft2 = touching ? ft2 : 0.0;
-      fsp[p] = fs;
       fdp[p] = fd;
       const double fn = fs + fd + f_coh;  // f_coh is 0 out of reach
       pFx[p] = fn * nx + ft0;
@@ -363,9 +348,11 @@ class Sweep {
     const double* __restrict pTx = pf.tx.data();
     const double* __restrict pTy = pf.ty.data();
     const double* __restrict pTz = pf.tz.data();
-    const double* __restrict pdx = kVirial ? pf.dx.data() : nullptr;
-    const double* __restrict pdy = kVirial ? pf.dy.data() : nullptr;
-    const double* __restrict pdz = kVirial ? pf.dz.data() : nullptr;
+    const std::uint32_t* __restrict pa = list.pair_a.data();
+    const std::uint32_t* __restrict pb = list.pair_b.data();
+    const double* __restrict px = g.x.data();
+    const double* __restrict py = g.y.data();
+    const double* __restrict pz = g.z.data();
     double* __restrict sdx = scratch_.dx.data();
     double* __restrict sdy = scratch_.dy.data();
     double* __restrict sdz = scratch_.dz.data();
@@ -388,11 +375,13 @@ class Sweep {
         ty += pTy[p];
         tz += pTz[p];
         if constexpr (kVirial) {
-          // r_ij (x) F_ij = r_ab (x) F_ab: each grain holds half of each pair.
-          const double d[3] = {pdx[p], pdy[p], pdz[p]};
+          // r_ij (x) F_ij = r_ab (x) F_ab: each grain holds half of each
+          // pair. r_ab as the pair pass computed it (positions have not moved).
+          const std::uint32_t ga = pa[p], gb = pb[p];
+          const double d[3] = {box_.image_near_x(px[ga] - px[gb]), box_.image_near_y(py[ga] - py[gb]), pz[ga] - pz[gb]};
           const double f[3] = {pFx[p], pFy[p], pFz[p]};
-          for (int a = 0; a < 3; ++a)
-            for (int c = 0; c < 3; ++c) virial[9 * i + 3 * a + c] += 0.5 * d[a] * f[c];
+          for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) virial[9 * i + 3 * r + c] += 0.5 * d[r] * f[c];
         }
       }
       pfx[i] = fx;
@@ -465,7 +454,8 @@ class Sweep {
     const double* __restrict prad = g.radius.data();
     const std::uint32_t* __restrict pa = list.pair_a.data();
     const std::uint32_t* __restrict pb = list.pair_b.data();
-    const double* __restrict fsp = pf.f_spring.data();
+    const double* __restrict povl = pf.overlap.data();
+    const auto normal = normal_;
     const double* __restrict fdp = pf.f_damp.data();
     const double* __restrict fcp = pf.f_cohesion.data();
     const double* __restrict pnx = pf.nx.data();
@@ -492,7 +482,8 @@ class Sweep {
       const double ddx = sdx[a] - sdx[bb], ddy = sdy[a] - sdy[bb], ddz = sdz[a] - sdz[bb];
       const double nx = pnx[p], ny = pny[p], nz = pnz[p];
       const double along = nx * ddx + ny * ddy + nz * ddz;
-      const double fs = fsp[p], fd = fdp[p], fc = Cohesion::enabled ? fcp[p] : 0.0;
+      // The spring force as the pair pass had it (kn overlap where touching).
+      const double fs = povl[p] > 0.0 ? normal.spring(povl[p]) : 0.0, fd = fdp[p], fc = Cohesion::enabled ? fcp[p] : 0.0;
       w_spring += fs * along;
       w_damp += fd * along;
       if constexpr (Cohesion::enabled) w_coh += fc * along;

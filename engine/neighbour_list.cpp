@@ -216,13 +216,11 @@ void NeighbourList::plan_sweep(const GrainStore& grains, Owns&& owns) {
 }
 
 void PairForces::resize(std::size_t pairs) {
+  f_cohesion.clear();
   state.assign(pairs, 0);
   for (std::vector<double>* v :
-       {&f_spring, &f_damp, &f_cohesion, &nx, &ny, &nz, &fx, &fy, &fz, &tx, &ty, &tz, &overlap})
+       {&f_damp, &nx, &ny, &nz, &fx, &fy, &fz, &tx, &ty, &tz, &overlap})
     v->assign(pairs, 0.0);
-  dx.clear();  // allocated by the first virial evaluation
-  dy.clear();
-  dz.clear();
 }
 
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {

@@ -36,12 +36,12 @@ struct CellGrid {
 // (a = the smaller id). Scratch: resized with the list, valid for one step.
 struct PairForces {
   std::vector<std::uint8_t> state;  // 0 out of reach, 1 cohesion only, 2 touching
-  std::vector<double> f_spring, f_damp, f_cohesion;  // scalars along n
+  std::vector<double> f_damp;                        // along n (the spring's is kn overlap where touching)
+  std::vector<double> f_cohesion;                    // along n; sized by the force loop, only with cohesion
   std::vector<double> nx, ny, nz;                    // unit normal, a from b
   std::vector<double> fx, fy, fz;                    // the whole pair force on a: (fs + fd + fc) n + ft
   std::vector<double> tx, ty, tz;                    // n x ft (each grain's torque is -R n x ft)
   std::vector<double> overlap;                       // radsum - |r_ab| (in reach)
-  std::vector<double> dx, dy, dz;                    // r_ab, only for the virial
   void resize(std::size_t pairs);
 };
 
