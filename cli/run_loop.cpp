@@ -115,7 +115,7 @@ void RunLoop::checkpoint(const std::string& why) {
   const double start = wall_seconds();
   const std::string path = checkpoint_path(out_dir_, sim_.step);
   try {
-    write_checkpoint(path, capture_checkpoint(sim_, scene_toml_, contacts_ ? contacts_->rows() : 0));
+    write_checkpoint(path, sim_, scene_toml_, contacts_ ? contacts_->rows() : 0);
   } catch (const CheckpointWriteError& e) {
     const std::vector<std::string> previous = list_checkpoints(out_dir_);
     throw CheckpointWriteError(std::string(e.what()) + "; " +

@@ -56,10 +56,20 @@ template <class Archive>
 void serialize(Archive& ar, Box& b) {
   ar(b.lx, b.ly);
 }
+// The checkpoint's fields in file order, from a CheckpointState or (writing)
+// straight from a Simulation: the same bytes either way.
+template <class Archive>
+void archive_fields(Archive& ar, std::string& scene_toml, Box& box, std::int64_t& step, SimulationSettings& settings,
+                    GrainStore& grains, std::vector<ContactRecord>& contacts, std::int64_t& neighbour_builds,
+                    EnergyBudget& budget, EnergyTally& last_tally, EnergyTally& last_measured,
+                    std::vector<ContactEnd>& pending_contact_ends, std::int64_t& contact_log_rows) {
+  ar(scene_toml, box, step, settings, grains, contacts, neighbour_builds, budget, last_tally, last_measured,
+     pending_contact_ends, contact_log_rows);
+}
 template <class Archive>
 void serialize(Archive& ar, CheckpointState& s) {
-  ar(s.scene_toml, s.box, s.step, s.settings, s.grains, s.contacts, s.neighbour_builds, s.budget, s.last_tally,
-     s.last_measured, s.pending_contact_ends, s.contact_log_rows);
+  archive_fields(ar, s.scene_toml, s.box, s.step, s.settings, s.grains, s.contacts, s.neighbour_builds, s.budget,
+                 s.last_tally, s.last_measured, s.pending_contact_ends, s.contact_log_rows);
 }
 
 namespace {
@@ -216,7 +226,9 @@ Simulation restore_checkpoint(CheckpointState state, const ContactParams& params
   return sim;
 }
 
-void write_checkpoint(const std::string& path, const CheckpointState& state) {
+namespace {
+template <class Payload>
+void write_checkpoint_file(const std::string& path, Payload&& archive_payload) {
   // Header, then the payload as cereal writes it; the payload's size and
   // checksum, which close the header, are filled in once it is written.
   const std::string stamp = build_stamp();
@@ -252,7 +264,7 @@ void write_checkpoint(const std::string& path, const CheckpointState& state) {
     {
       std::ostream out(&payload);
       cereal::BinaryOutputArchive archive(out);
-      archive(const_cast<CheckpointState&>(state));
+      archive_payload(archive);
     }
     const auto [size, sum] = payload.finish();
     char trailer[16];
@@ -270,6 +282,28 @@ void write_checkpoint(const std::string& path, const CheckpointState& state) {
   if (::close(fd) != 0) fail_io("closing checkpoint", temporary.string(), errno);
   if (::rename(temporary.c_str(), target.c_str()) != 0) fail_io("renaming checkpoint to", target.string(), errno);
   sync_directory(target.parent_path().empty() ? fs::path(".") : target.parent_path());
+}
+}  // namespace
+
+void write_checkpoint(const std::string& path, const CheckpointState& state) {
+  write_checkpoint_file(path, [&](cereal::BinaryOutputArchive& ar) { ar(const_cast<CheckpointState&>(state)); });
+}
+
+void write_checkpoint(const std::string& path, const Simulation& sim, const std::string& scene_toml,
+                      std::int64_t contact_log_rows) {
+  // Only the history is gathered into a table (56 B per contact); the grains
+  // are written from the simulation itself, not from a copy.
+  std::vector<ContactRecord> contacts = sim.list.extract_history(sim.grains).records();
+  std::string scene = scene_toml;
+  Box box = sim.box;
+  std::int64_t step = sim.step, builds = sim.list.builds(), rows = contact_log_rows;
+  SimulationSettings settings = sim.settings;
+  EnergyBudget budget = sim.budget;
+  EnergyTally last_tally = sim.last_tally, last_measured = sim.last_measured;
+  write_checkpoint_file(path, [&](cereal::BinaryOutputArchive& ar) {
+    archive_fields(ar, scene, box, step, settings, const_cast<GrainStore&>(sim.grains), contacts, builds, budget,
+                   last_tally, last_measured, const_cast<std::vector<ContactEnd>&>(sim.ended_contacts), rows);
+  });
 }
 
 CheckpointState read_checkpoint(const std::string& path) {

@@ -55,6 +55,10 @@ struct CheckpointWriteError : std::runtime_error {
 // I/O failure (the temporary file is removed; existing checkpoints are never
 // touched).
 void write_checkpoint(const std::string& path, const CheckpointState& state);
+// The same file as write_checkpoint(path, capture_checkpoint(sim, ...)),
+// without holding a copy of the state.
+void write_checkpoint(const std::string& path, const Simulation& sim, const std::string& scene_toml,
+                      std::int64_t contact_log_rows);
 // Reads and verifies; throws CheckpointError.
 CheckpointState read_checkpoint(const std::string& path);
 
