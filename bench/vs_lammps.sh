@@ -65,7 +65,12 @@ for p in $(seq "$pairs"); do
     t1=$(now)
     wall[plugflow_$threads]+=" $(calc "$t1 - $t0")"
     loop[plugflow_$threads]+=" $(sed -n 's/^done: [0-9]* steps in \([^ ]*\) s,.*/\1/p' "$work/pf/log.txt")"
-    ke_pf[$threads]=$(grep "^step $steps/$steps " "$work/pf/log.txt" | tail -1 | sed -E 's/.*  KE ([^ ]+) .*/\1/')
+    # The last observables row (at step STEPS) in full precision.
+    ke_pf[$threads]=$(/usr/bin/python3 -c "
+import h5py
+o = h5py.File('$work/pf/dump.h5', 'r')['observables']
+assert o['kinetic_translational']['step'][-1] == $steps
+print('%.10g' % (o['kinetic_translational']['value'][-1] + o['kinetic_rotational']['value'][-1]))")
     t0=$(now)
     (cd "$work" && OMP_NUM_THREADS=1 mpirun --allow-run-as-root --mca mpi_yield_when_idle 1 -np "$threads" lmp -in "in_$threads.lmp" -log none > lmp.out 2>&1) \
       || { cat "$work/lmp.out" >&2; exit 1; }
