@@ -37,13 +37,6 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json REQUIRED)
 
-# Build stamp written into logs and checkpoints.
-execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
-                OUTPUT_VARIABLE PLUGFLOW_GIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-if(NOT PLUGFLOW_GIT)
-  set(PLUGFLOW_GIT "unknown")
-endif()
-
 add_subdirectory(engine)
 add_subdirectory(io)
 add_subdirectory(analysis)
