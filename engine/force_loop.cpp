@@ -1,4 +1,5 @@
 #include "engine/force_loop.hpp"
+#include "engine/integrator.hpp"
 #include "engine/parallel.hpp"
 
 #include <omp.h>
@@ -14,8 +15,6 @@
 namespace plugflow {
 
 namespace {
-
-constexpr double kInertiaFactor = 0.4;  // solid sphere
 
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
@@ -414,7 +413,7 @@ class Sweep {
       // before the first step only the half ahead counts, and v is v_0.
       const double vxi = live ? pvx[i] : 0.0, vyi = live ? pvy[i] : 0.0, vzi = live ? pvz[i] : 0.0;
       const double wxi = live ? pwx[i] : 0.0, wyi = live ? pwy[i] : 0.0, wzi = live ? pwz[i] : 0.0;
-      const double inv_m = 1.0 / mi, inv_i = 1.0 / (kInertiaFactor * mi * ri * ri);
+      const double inv_m = 1.0 / mi, inv_i = 1.0 / moment_of_inertia(mi, ri);
       const double half = setup ? 0.5 : 1.0;
       const double cm = 0.5 * dt * dt * inv_m, ci = 0.5 * dt * dt * inv_i;
       const double dxw = half * (dt * vxi + cm * fx), dyw = half * (dt * vyi + cm * fy),
@@ -431,8 +430,8 @@ class Sweep {
       pending += 0.5 * (fx * (dt * vxi + nm * fx) + fy * (dt * vyi + nm * fy) + fz * (dt * vzi + nm * fz)) +
                  0.5 * (tx * (dt * wxi + ni * tx) + ty * (dt * wyi + ni * ty) + tz * (dt * wzi + ni * tz));
       telescoping += 0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
-      if (kick && live) {  // the closing half kick of velocity Verlet (integrator.cpp's arithmetic)
-        const double kick_m = 0.5 * dt / mi, kick_i = 0.5 * dt / kInertiaFactor / (ri * ri * mi);
+      if (kick && live) {  // the closing half kick of velocity Verlet
+        const double kick_m = half_kick_per_force(dt, mi), kick_i = half_kick_per_torque(dt, mi, ri);
         pvx[i] = vxi + kick_m * fx;
         pvy[i] = vyi + kick_m * fy;
         pvz[i] = vzi + kick_m * fz;

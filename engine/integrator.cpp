@@ -8,7 +8,6 @@
 namespace plugflow {
 
 namespace {
-constexpr double kInertiaFactor = 0.4;  // solid sphere
 constexpr std::size_t kBlock = 4096;
 }
 
@@ -44,7 +43,6 @@ struct Motion {
 }  // namespace
 
 bool kick_and_drift(GrainStore& g, double dt, double skin) {
-  const double half_dt = 0.5 * dt;
   const double limit_sq = 0.25 * skin * skin;
   const std::size_t n = g.size();
   const Motion m(g);
@@ -73,14 +71,14 @@ bool kick_and_drift(GrainStore& g, double dt, double skin) {
 #pragma omp parallel for simd schedule(static) reduction(| : exceeded) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (frozen[i]) continue;
-    const double kick_m = half_dt / mass[i];
+    const double kick_m = half_kick_per_force(dt, mass[i]);
     vx[i] += kick_m * fx[i];
     vy[i] += kick_m * fy[i];
     vz[i] += kick_m * fz[i];
     x[i] += dt * vx[i];
     y[i] += dt * vy[i];
     z[i] += dt * vz[i];
-    const double kick_i = half_dt / kInertiaFactor / (radius[i] * radius[i] * mass[i]);
+    const double kick_i = half_kick_per_torque(dt, mass[i], radius[i]);
     wx[i] += kick_i * tx[i];
     wy[i] += kick_i * ty[i];
     wz[i] += kick_i * tz[i];
@@ -102,7 +100,7 @@ KineticEnergy kinetic_energy(const GrainStore& g) {
       if (g.frozen[i]) continue;
       const double m = g.mass[i];
       e.translational += 0.5 * m * (g.vx[i] * g.vx[i] + g.vy[i] * g.vy[i] + g.vz[i] * g.vz[i]);
-      const double inertia = kInertiaFactor * m * g.radius[i] * g.radius[i];
+      const double inertia = moment_of_inertia(m, g.radius[i]);
       e.rotational += 0.5 * inertia * (g.wx[i] * g.wx[i] + g.wy[i] * g.wy[i] + g.wz[i] * g.wz[i]);
     }
     partial[b] = e;

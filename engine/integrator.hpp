@@ -5,6 +5,16 @@
 
 namespace plugflow {
 
+inline constexpr double kInertiaFactor = 0.4;  // solid sphere: I = 0.4 m R^2
+inline double moment_of_inertia(double mass, double radius) { return kInertiaFactor * mass * radius * radius; }
+// A half kick's change of v per unit force and of w per unit torque. Both
+// the opening kick (kick_and_drift) and the closing one (the force loop) use
+// these, so that the two halves are the same arithmetic.
+inline double half_kick_per_force(double dt, double mass) { return 0.5 * dt / mass; }
+inline double half_kick_per_torque(double dt, double mass, double radius) {
+  return 0.5 * dt / kInertiaFactor / (radius * radius * mass);
+}
+
 // Half kick of v and w with the current forces, then drift of x. Returns
 // true if some grain is now more than skin / 2 from where it was at the last
 // neighbour-list build: the list must be rebuilt (checked in the same pass).
