@@ -132,6 +132,16 @@ class Sweep {
     return {boundary(t), boundary(t + 1)};
   }
 
+  // r_ab = x_a - x_b at the nearest periodic image (grains move less than
+  // the skin between list builds): the pair pass, the contact events and
+  // the virial all use this one.
+  void separation(const double* px, const double* py, const double* pz, std::uint32_t a, std::uint32_t b,
+                  double& dx, double& dy, double& dz) const {
+    dx = box_.image_near_x(px[a] - px[b]);
+    dy = box_.image_near_y(py[a] - py[b]);
+    dz = pz[a] - pz[b];
+  }
+
   std::size_t pair_begin(std::size_t b) const { return list_.pair_offset[b * kSweepBlock]; }
   std::size_t pair_end(std::size_t b) const { return list_.pair_offset[std::min(g_.size(), (b + 1) * kSweepBlock)]; }
 
@@ -140,7 +150,6 @@ class Sweep {
     GrainStore& g = g_;
     NeighbourList& list = list_;
     PairForces& pf = list.forces;
-    const Box& box = box_;
     const auto normal = normal_;
     const auto tangential = tangential_;
     const auto cohesion = cohesion_;
@@ -187,9 +196,8 @@ class Sweep {
     // Geometry of pair p: the unit normal n (a from b), the overlap, the state.
     auto geometry = [&](std::size_t p, double& nx, double& ny, double& nz, double& overlap) {
       const std::uint32_t a = pa[p], bb = pb[p];
-      const double dx = box.image_near_x(px[a] - px[bb]);
-      const double dy = box.image_near_y(py[a] - py[bb]);
-      const double dz = pz[a] - pz[bb];
+      double dx, dy, dz;
+      separation(px, py, pz, a, bb, dx, dy, dz);
       const double rsq = dx * dx + dy * dy + dz * dz;
       const double radsum = radius(a) + radius(bb);
       const double interact = radsum + reach;
@@ -282,9 +290,8 @@ class Sweep {
         const std::uint32_t a = pa[p], bb = pb[p];
         double height;
         if (state == 0) {
-          const double dx = box.image_near_x(px[a] - px[bb]);
-          const double dy = box.image_near_y(py[a] - py[bb]);
-          const double dz = pz[a] - pz[bb];
+          double dx, dy, dz;
+          separation(px, py, pz, a, bb, dx, dy, dz);
           const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
           const double radsum = prad[a] + prad[bb];
           height = pz[bb] + (prad[bb] - 0.5 * (radsum - r)) * dz / r;
@@ -376,8 +383,8 @@ class Sweep {
         if constexpr (kVirial) {
           // r_ij (x) F_ij = r_ab (x) F_ab: each grain holds half of each
           // pair. r_ab as the pair pass computed it (positions have not moved).
-          const std::uint32_t ga = pa[p], gb = pb[p];
-          const double d[3] = {box_.image_near_x(px[ga] - px[gb]), box_.image_near_y(py[ga] - py[gb]), pz[ga] - pz[gb]};
+          double d[3];
+          separation(px, py, pz, pa[p], pb[p], d[0], d[1], d[2]);
           const double f[3] = {pFx[p], pFy[p], pFz[p]};
           for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) virial[9 * i + 3 * r + c] += 0.5 * d[r] * f[c];
