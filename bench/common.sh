@@ -2,6 +2,12 @@
 # plugflow scene and LAMMPS input that run the same chute from a LAMMPS data
 # file with the same physics (SPEC 3 at A = 0: LAMMPS gran/hooke/history),
 # and small helpers. Expects $root and $plugflow to be set by the caller.
+#
+# The scripts leave OpenMP's own wait policy (threads spin briefly, then
+# sleep), as a user gets it. On a machine shared with other work export
+# OMP_WAIT_POLICY=PASSIVE (spinning threads that share a core with another
+# process run several times slower); machine() writes the policy into the
+# results.
 
 machine() {  # the machine, as '#' lines: where and when these numbers were measured
   echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"

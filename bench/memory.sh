@@ -20,10 +20,6 @@ plugflow=${PLUGFLOW:-$root/build/plugflow}
 source "$root/bench/common.sh"
 states=${STATES:-/tmp/plugflow_bench_states}
 steps=${1:-300}
-# OpenMP's own wait policy (threads spin briefly, then sleep), as a user
-# gets it. On a machine shared with other work export OMP_WAIT_POLICY=PASSIVE
-# (spinning threads that share a core with another process run several times
-# slower); the policy is written into the results.
 [[ -x /usr/bin/time ]] || { echo "memory.sh: needs /usr/bin/time (apt-get install -y time)" >&2; exit 2; }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

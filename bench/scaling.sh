@@ -28,10 +28,6 @@ states=${STATES:-/tmp/plugflow_bench_states}
 grain_steps=${1:-6e7}
 reps=${2:-3}
 shape=${3:-wide}
-# OpenMP's own wait policy (threads spin briefly, then sleep), as a user
-# gets it. On a machine shared with other work export OMP_WAIT_POLICY=PASSIVE
-# (spinning threads that share a core with another process run several times
-# slower); the policy is written into the results.
 sizes=(5000 20000 42000 125000)
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

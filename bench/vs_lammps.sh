@@ -34,10 +34,6 @@ state=${1:?usage: vs_lammps.sh STATE.data|RUN_DIR [STEPS] [PAIRS]}
 steps=${2:-20000}
 pairs=${3:-3}
 angle=${ANGLE:-24}
-# OpenMP's own wait policy (threads spin briefly, then sleep), as a user
-# gets it. On a machine shared with other work export OMP_WAIT_POLICY=PASSIVE
-# (spinning threads that share a core with another process run several times
-# slower); the policy is written into the results.
 thermo=$(( steps / 10 > 0 ? steps / 10 : 1 ))
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
