@@ -1,9 +1,11 @@
 #include "engine/force_loop.hpp"
 #include "engine/integrator.hpp"
 #include "engine/parallel.hpp"
+#include "engine/simd8.hpp"
 
 #include <omp.h>
 
+#include <algorithm>
 #include <cmath>
 #include <type_traits>
 #include <utility>
@@ -16,11 +18,14 @@ namespace plugflow {
 
 namespace {
 
+using simd8::M;
+using simd8::V;
+
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
   std::vector<EnergyTally> partial;            // per block
   std::vector<std::vector<ContactEnd>> ended;  // per block
-  std::vector<double> dx, dy, dz, dax, day, daz;  // per grain: trapezoid displacements (pass 2 -> 3)
+  std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
 };
 
 struct Laws {
@@ -29,80 +34,76 @@ struct Laws {
   double kt, gamma_t, mu, reach;
 };
 
-// The sweep over blocks of kSweepBlock grains in store order, each block
-// through three stages:
-//  1. pairs: each pair it owns once, in the a -> b orientation (a = smaller
-//     id), in branch-free loops that vectorise: geometry, cohesion, normal
-//     and tangential forces, the history, the pair force F_ab on a and the
-//     torque direction n x ft; then a scalar pass logs contact begins and
-//     ends and measures energies.
-//  2. gather: each mobile grain sums F_ab (sign +1 where it is a) and
-//     -R n x ft over its pairs in neighbour-id order, writes its own force
-//     and torque, its trapezoid displacements dx, dtheta for stage 3 and,
-//     if asked, takes the closing half kick.
-//  3. works: the work of each force part for the energy budget,
-//     F_part . (dx_a - dx_b) over its pairs (the sum over grains of
-//     F_i . dx_i, pair by pair).
-// Pairs are owned by the smaller store index, so a grain's gather waits only
-// for blocks up to its own (NeighbourList::sweep says which). The threads
-// take contiguous ranges of blocks of about equal work and walk them in
-// order, running 1 and 2 and every 3 whose partners are gathered while the
-// data is still in cache; a block that waits on another thread's range runs
-// after a barrier instead. Each block's arithmetic is the same whichever
-// thread runs it and whenever, and sums are kept per block and added in
-// block order: nothing depends on the thread count.
-// kUniform: every grain has the radius list.uniform_radius() (the paper's
-// monodisperse grains): a constant instead of a gather, the same arithmetic.
-template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform>
-class Sweep {
+constexpr std::size_t kBlockGroups = 64;  // groups per block: the unit of work of a thread and of the tallies
+
+// The force kernel. Each group of 8 consecutive grains runs as one
+// simd8::V per quantity, one lane per grain; lane l walks the slots of its
+// grain, nearest first (NeighbourList), and for each:
+//  - the geometry, from its own grain i to the partner j (8 gathers of the
+//    partner's position); slots where no lane touches, none is in the
+//    cohesive reach and none holds history stop here;
+//  - otherwise the normal, cohesive and tangential forces and the history
+//    of the slot, all in the orientation i -> j. The two slots of a pair
+//    compute the same arithmetic on negated inputs, so they hold exactly
+//    opposite histories and forces (the rotational term R_i w_i + R_j w_j
+//    is written symmetrically in i and j so that FMA contraction cannot
+//    tell the two apart);
+//  - the force parts add up per grain (spring, damping, cohesion,
+//    tangential, torque) in slot order;
+//  - contact begins and ends (rare) are logged by the pair's
+//    representative slot, lane by lane.
+// Then, per grain: gravity, the total force and torque, the work of each
+// part over the trapezoid halves that meet at this evaluation (the sum over
+// grains of F_part,i . dx_i equals the sum over pairs of F_part . (dx_i -
+// dx_j)), and the closing half kick into a second velocity buffer (other
+// groups still read the old velocities). No group waits for another: the
+// threads take blocks of groups in any order and each block's arithmetic,
+// and its tally, are the same whoever runs it; tallies add in block order.
+// kUniform: every grain has the radius list.uniform_radius() and the mass
+// list.uniform_mass() (the paper's monodisperse grains): constants instead
+// of gathers and of the per-slot effective mass, with the same values.
+template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform, bool kAdvance>
+class Kernel {
  public:
-  Sweep(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in, const ForceRequest& req,
-        ForceScratch& scratch)
+  Kernel(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in, const ForceRequest& req,
+         ForceScratch& scratch)
       : g_(g), list_(list), box_(box), req_(req), scratch_(scratch),
         normal_(laws_in.normal),
         tangential_{laws_in.kt, laws_in.gamma_t, laws_in.mu},
         reach_(laws_in.reach),
-        uniform_radius_(list.uniform_radius()) {
+        uniform_radius_(list.uniform_radius()),
+        mass_alone_(simd8::broadcast(list.uniform_mass())),
+        mass_pair_(simd8::broadcast(list.uniform_mass() * list.uniform_mass() /
+                                    (list.uniform_mass() + list.uniform_mass()))) {  // as the list's meff
     if constexpr (Cohesion::enabled) cohesion_ = laws_in.cohesion;
   }
 
   EnergyTally run() {
     const std::size_t n = g_.size();
-    const std::size_t blocks = list_.sweep.size();
+    const std::size_t groups = list_.groups();
+    const std::size_t blocks = (groups + kBlockGroups - 1) / kBlockGroups;
     scratch_.partial.assign(blocks, EnergyTally{});
     if (req_.ended) {
       if (scratch_.ended.size() < blocks) scratch_.ended.resize(blocks);
       for (std::size_t b = 0; b < blocks; ++b) scratch_.ended[b].clear();
     }
-    if constexpr (Cohesion::enabled) list_.forces.f_cohesion.resize(list_.pair_count());
-    for (std::vector<double>* v : {&scratch_.dx, &scratch_.dy, &scratch_.dz, &scratch_.dax, &scratch_.day, &scratch_.daz})
-      v->resize(n);
-#pragma omp parallel if (n > parallel_threshold())
-    {
-      const auto [start, end] = range_of_thread(omp_get_thread_num(), omp_get_num_threads());
-      const std::vector<SweepBlock>& sweep = list_.sweep;
-      auto works_inline = [&](std::size_t b) {
-        return sweep[b].partners_lo >= start && sweep[b].partners_hi < end && sweep[b].gather_lo >= start;
-      };
-      std::size_t next_works = start;
-      for (std::size_t b = start; b < end; ++b) {
-        pairs(b);
-        if (sweep[b].first_owner < start) continue;  // gathered after the barrier
-        gather(b);
-        for (; next_works <= b; ++next_works) {
-          if (!works_inline(next_works)) continue;
-          if (sweep[next_works].partners_hi > b) break;
-          works(next_works);
-        }
-      }
-      for (; next_works < end; ++next_works)
-        if (works_inline(next_works)) works(next_works);
-#pragma omp barrier
-      for (std::size_t b = start; b < end; ++b)
-        if (sweep[b].first_owner < start) gather(b);
-#pragma omp barrier
-      for (std::size_t b = start; b < end; ++b)
-        if (!works_inline(b)) works(b);
+    if (req_.kick)
+      for (std::vector<double>* v : {&scratch_.vx, &scratch_.vy, &scratch_.vz, &scratch_.wx, &scratch_.wy, &scratch_.wz})
+        v->resize(n);
+#pragma omp parallel for schedule(dynamic, 1) if (n > parallel_threshold())
+    for (std::size_t b = 0; b < blocks; ++b) {
+      EnergyTally t;  // local: neighbouring blocks' tallies share cache lines
+      std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
+      for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G) group(G, t, ended);
+      scratch_.partial[b] = t;
+    }
+    if (req_.kick) {
+      std::swap(g_.vx, scratch_.vx);
+      std::swap(g_.vy, scratch_.vy);
+      std::swap(g_.vz, scratch_.vz);
+      std::swap(g_.wx, scratch_.wx);
+      std::swap(g_.wy, scratch_.wy);
+      std::swap(g_.wz, scratch_.wz);
     }
     EnergyTally total;
     for (const EnergyTally& p : scratch_.partial) total.add(p);
@@ -113,50 +114,65 @@ class Sweep {
   }
 
  private:
-  // Blocks [start, end) of thread t of `threads`: contiguous, about equal work.
-  std::pair<std::size_t, std::size_t> range_of_thread(int t, int threads) const {
-    const std::vector<SweepBlock>& sweep = list_.sweep;
-    double total = 0.0;
-    for (const SweepBlock& b : sweep) total += b.work;
-    auto boundary = [&](int k) {
-      if (k <= 0) return std::size_t{0};
-      if (k >= threads) return sweep.size();
-      const double target = total * k / threads;
-      double acc = 0.0;
-      for (std::size_t b = 0; b < sweep.size(); ++b) {
-        if (acc >= target) return b;
-        acc += sweep[b].work;
+  // Lanes i0 .. i0+7 of a per-grain array (lanes past the end get `fill`).
+  static V lanes(const double* p, std::size_t i0, std::size_t valid, double fill) {
+    if (valid == simd8::kLanes) return simd8::load(p + i0);
+    V v = simd8::broadcast(fill);
+    for (std::size_t l = 0; l < valid; ++l) v[l] = p[i0 + l];
+    return v;
+  }
+  static void put(double* p, std::size_t i0, std::size_t valid, V v) {
+    if (valid == simd8::kLanes) return simd8::store(p + i0, v);
+    for (std::size_t l = 0; l < valid; ++l) p[i0 + l] = v[l];
+  }
+  V image_near(V d, double length) const {
+    const double half = 0.5 * length;
+    return d > half ? d - length : (d < -half ? d + length : d);
+  }
+
+  // Where a contact begins or ends: on the line of centres, from the centre
+  // of the pair's larger-id grain b by R_b less half the overlap.
+  double contact_height(std::uint32_t i, std::uint32_t j) const {
+    const GrainStore& g = g_;
+    const std::uint32_t a = g.id[i] < g.id[j] ? i : j, b = a == i ? j : i;
+    const double dx = box_.image_near_x(g.x[a] - g.x[b]), dy = box_.image_near_y(g.y[a] - g.y[b]),
+                 dz = g.z[a] - g.z[b];
+    const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
+    const double radsum = g.radius[a] + g.radius[b];
+    return g.z[b] + (g.radius[b] - 0.5 * (radsum - r)) * dz / r;
+  }
+
+  // Contact begins and ends in the lanes of `changed` (slots s0 + lane).
+  void log_events(unsigned changed, M engaged, std::size_t s0, std::size_t i0, simd8::I partner,
+                  std::vector<ContactEnd>* ended) {
+    NeighbourList& list = list_;
+    for (int l = 0; l < simd8::kLanes; ++l) {
+      if (!(changed >> l & 1u)) continue;
+      const std::size_t s = s0 + l;
+      const auto i = static_cast<std::uint32_t>(i0 + l), j = partner[l];
+      const double height = contact_height(i, j);
+      if (engaged[l]) {
+        list.begin_step[s] = req_.step;
+        list.begin_height[s] = height;
+        list.flags[s] |= NeighbourList::kEngaged;
+      } else {
+        list.flags[s] &= static_cast<std::uint8_t>(~NeighbourList::kEngaged);
+        if (ended)
+          ended->push_back({std::min(g_.id[i], g_.id[j]), std::max(g_.id[i], g_.id[j]), list.begin_step[s],
+                            req_.step, list.begin_height[s], height});
+        list.begin_step[s] = -1;
       }
-      return sweep.size();
-    };
-    return {boundary(t), boundary(t + 1)};
+    }
   }
 
-  // r_ab = x_a - x_b at the nearest periodic image (grains move less than
-  // the skin between list builds): the pair pass, the contact events and
-  // the virial all use this one.
-  void separation(const double* px, const double* py, const double* pz, std::uint32_t a, std::uint32_t b,
-                  double& dx, double& dy, double& dz) const {
-    dx = box_.image_near_x(px[a] - px[b]);
-    dy = box_.image_near_y(py[a] - py[b]);
-    dz = pz[a] - pz[b];
-  }
-
-  std::size_t pair_begin(std::size_t b) const { return list_.pair_offset[b * kSweepBlock]; }
-  std::size_t pair_end(std::size_t b) const { return list_.pair_offset[std::min(g_.size(), (b + 1) * kSweepBlock)]; }
-
-  // Stage 1 for the pairs block b owns.
-  __attribute__((noinline)) void pairs(std::size_t b) {
+  void group(std::size_t G, EnergyTally& t, std::vector<ContactEnd>* ended) {
     GrainStore& g = g_;
     NeighbourList& list = list_;
-    PairForces& pf = list.forces;
+    const std::size_t n = g.size();
+    const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, n - i0);
+    const double dt = req_.dt;
     const auto normal = normal_;
     const auto tangential = tangential_;
-    const auto cohesion = cohesion_;
-    const double reach = reach_;
-    const double dt = req_.dt;
-    const bool cohesive_contacts = req_.cohesive_contacts;
-    (void)cohesive_contacts;  // unused without cohesion
     const double* __restrict px = g.x.data();
     const double* __restrict py = g.y.data();
     const double* __restrict pz = g.z.data();
@@ -167,345 +183,206 @@ class Sweep {
     const double* __restrict pwy = g.wy.data();
     const double* __restrict pwz = g.wz.data();
     const double* __restrict prad = g.radius.data();
-    const std::int64_t* __restrict pid = g.id.data();
-    const std::uint32_t* __restrict pa = list.pair_a.data();
-    const std::uint32_t* __restrict pb = list.pair_b.data();
-    const double* __restrict pmeff = list.pair_meff.data();
+    const std::uint32_t* __restrict pj = list.neighbour.data();
+    const double* __restrict pmeff = list.meff.data();
     double* __restrict hux = list.ux.data();
     double* __restrict huy = list.uy.data();
     double* __restrict huz = list.uz.data();
-    std::int64_t* __restrict hbegin = list.begin_step.data();
-    double* __restrict hheight = list.begin_height.data();
-    std::uint8_t* __restrict st = pf.state.data();
-    double* __restrict fdp = pf.f_damp.data();
-    double* __restrict fcp = pf.f_cohesion.data();
-    double* __restrict pnx = pf.nx.data();
-    double* __restrict pny = pf.ny.data();
-    double* __restrict pnz = pf.nz.data();
-    double* __restrict povl = pf.overlap.data();
-    double* __restrict pFx = pf.fx.data();
-    double* __restrict pFy = pf.fy.data();
-    double* __restrict pFz = pf.fz.data();
-    double* __restrict pTx = pf.tx.data();
-    double* __restrict pTy = pf.ty.data();
-    double* __restrict pTz = pf.tz.data();
-    const double uniform_radius = uniform_radius_;
-    auto radius = [&](std::uint32_t i) { return kUniform ? uniform_radius : prad[i]; };
-    const std::size_t p0 = pair_begin(b), p1 = pair_end(b);
-    double max_overlap = 0.0;
-    // Geometry of pair p: the unit normal n (a from b), the overlap, the state.
-    auto geometry = [&](std::size_t p, double& nx, double& ny, double& nz, double& overlap) {
-      const std::uint32_t a = pa[p], bb = pb[p];
-      double dx, dy, dz;
-      separation(px, py, pz, a, bb, dx, dy, dz);
-      const double rsq = dx * dx + dy * dy + dz * dz;
-      const double radsum = radius(a) + radius(bb);
-      const double interact = radsum + reach;
-      const double r = std::sqrt(rsq);
-      const double rinv = 1.0 / r;
-      nx = dx * rinv;
-      ny = dy * rinv;
-      nz = dz * rinv;
-      overlap = radsum - r;
-      pnx[p] = nx;
-      pny[p] = ny;
-      pnz[p] = nz;
-      povl[p] = overlap;
-      st[p] = rsq >= interact * interact ? 0 : (overlap > 0.0 ? 2 : 1);
-    };
-    // Normal and tangential forces, the history, F_ab and n x ft of pair p;
-    // pairs that do not touch get u = 0 and only cohesion.
-    auto contact = [&](std::size_t p, double nx, double ny, double nz, double overlap, double f_coh,
-                       auto kAdvance) {
-      const std::uint32_t a = pa[p], bb = pb[p];
-      const double meff = pmeff[p];
-      const double vx = pvx[a] - pvx[bb];
-      const double vy = pvy[a] - pvy[bb];
-      const double vz = pvz[a] - pvz[bb];
-      const double vn = vx * nx + vy * ny + vz * nz;
-      const double f_spring = normal.spring(overlap);
-      const double f_damp = normal.damping(meff, vn);
-      // R_a w_a + R_b w_b in the a, b order.
-      const double ra = radius(a), rb = radius(bb);
-      const double sx = ra * pwx[a] + rb * pwx[bb], sy = ra * pwy[a] + rb * pwy[bb],
-                   sz = ra * pwz[a] + rb * pwz[bb];
-      const double vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
-                   vt2 = vz - vn * nz - (sx * ny - sy * nx);
-      double u0 = hux[p], u1 = huy[p], u2 = huz[p];
-      double ft0, ft1, ft2;
-      tangential.template apply_branch_free<decltype(kAdvance)::value>(nx, ny, nz, vt0, vt1, vt2, meff,
-                                                                      f_spring + f_damp + f_coh, dt, u0, u1, u2,
-                                                                      ft0, ft1, ft2);
-      const bool touching = overlap > 0.0;  // = (state == 2): out of reach means overlap <= -reach
-      hux[p] = touching ? u0 : 0.0;
-      huy[p] = touching ? u1 : 0.0;
-      huz[p] = touching ? u2 : 0.0;
-      const double fs = touching ? f_spring : 0.0, fd = touching ? f_damp : 0.0;
-      ft0 = touching ? ft0 : 0.0;
-      ft1 = touching ? ft1 : 0.0;
-      ft2 = touching ? ft2 : 0.0;
-      fdp[p] = fd;
-      const double fn = fs + fd + f_coh;  // f_coh is 0 out of reach
-      pFx[p] = fn * nx + ft0;
-      pFy[p] = fn * ny + ft1;
-      pFz[p] = fn * nz + ft2;
-      pTx[p] = ny * ft2 - nz * ft1;
-      pTy[p] = nz * ft0 - nx * ft2;
-      pTz[p] = nx * ft1 - ny * ft0;
-    };
-    // In chunks that stay in L1: 1a. geometry; 1b. cohesion (scalar: exp
-    // does not vectorise bit for bit); 1c. the contact forces. (One loop
-    // for all three spills registers: it is slower.)
-    auto forces_and_history = [&](auto kAdvance) {
-      constexpr std::size_t kChunk = 128;
-      for (std::size_t c0 = p0; c0 < p1; c0 += kChunk) {
-        const std::size_t c1 = std::min(p1, c0 + kChunk);
-#pragma omp simd reduction(max : max_overlap)
-        for (std::size_t p = c0; p < c1; ++p) {
-          double nx, ny, nz, overlap;
-          geometry(p, nx, ny, nz, overlap);
-          max_overlap = overlap > max_overlap ? overlap : max_overlap;
-        }
+    const std::uint8_t* __restrict pflags = list.flags.data();
+
+    const V xi = lanes(px, i0, valid, 0.0), yi = lanes(py, i0, valid, 0.0), zi = lanes(pz, i0, valid, 0.0);
+    const V vxi = lanes(pvx, i0, valid, 0.0), vyi = lanes(pvy, i0, valid, 0.0), vzi = lanes(pvz, i0, valid, 0.0);
+    const V wxi = lanes(pwx, i0, valid, 0.0), wyi = lanes(pwy, i0, valid, 0.0), wzi = lanes(pwz, i0, valid, 0.0);
+    const V ri = kUniform ? simd8::broadcast(uniform_radius_) : lanes(prad, i0, valid, 1.0);
+    M real{};  // slots per lane
+    for (std::size_t l = 0; l < valid; ++l) real[l] = list.count[i0 + l];
+
+    V fsx{}, fsy{}, fsz{}, fdx{}, fdy{}, fdz{}, fcx{}, fcy{}, fcz{}, ftx{}, fty{}, ftz{}, nftx{}, nfty{}, nftz{};
+    V max_overlap{};
+    V vir[9] = {};
+    V e_spring{}, e_tangential{}, e_cohesion{};
+    M contacts{};
+    const std::size_t base = list.group_offset[G], deep = list.depth(G);
+    for (std::size_t k = 0; k < deep; ++k) {
+      const std::size_t s0 = base + k * simd8::kLanes;
+      const M in_list = real > static_cast<std::int64_t>(k);
+      const simd8::I j = simd8::load(pj + s0);
+      const V dx = image_near(xi - simd8::gather(px, j), box_.lx);
+      const V dy = image_near(yi - simd8::gather(py, j), box_.ly);
+      const V dz = zi - simd8::gather(pz, j);
+      const V rj = kUniform ? ri : simd8::gather(prad, j);
+      const V rsq = dx * dx + dy * dy + dz * dz;
+      const V radsum = ri + rj;
+      const M touching = in_list & (rsq < radsum * radsum);
+      M in_reach{};
+      if constexpr (Cohesion::enabled) {
+        const V interact = radsum + reach_;
+        in_reach = in_list & (rsq < interact * interact);
+      }
+      V u0 = simd8::load(hux + s0), u1 = simd8::load(huy + s0), u2 = simd8::load(huz + s0);
+      const M held = (u0 != 0.0) | (u1 != 0.0) | (u2 != 0.0);
+      const M flags = simd8::widen(simd8::load8(pflags + s0));
+      const M before = (flags & NeighbourList::kEngaged) != 0;
+      const M speaks = (flags & NeighbourList::kSpeaks) != 0;
+      M engaged = touching;
+      if (simd8::any(touching | in_reach | held)) {
+        const V rinv = in_list ? simd8::rsqrt(rsq) : V{};  // padding slots: n = 0, not 0 x inf
+        const V r = rsq * rinv;
+        const V nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
+        const V overlap = radsum - r;
+        max_overlap = touching ? simd8::max(max_overlap, overlap) : max_overlap;
+        V f_coh{};
         if constexpr (Cohesion::enabled) {
-          for (std::size_t p = c0; p < c1; ++p)
-            fcp[p] = st[p] != 0 && cohesion.in_range(povl[p]) ? cohesion.force(povl[p]) : 0.0;
+          const auto cohesion = cohesion_;
+          const unsigned reach_bits = simd8::bits(in_reach);
+          M in_well{};
+          for (int l = 0; l < simd8::kLanes; ++l) {
+            if (!(reach_bits >> l & 1u) || !cohesion.in_range(overlap[l])) continue;
+            in_well[l] = -1;
+            f_coh[l] = cohesion.force(overlap[l]);
+            if constexpr (kMeasure)
+              if (speaks[l]) e_cohesion[l] += cohesion.energy(overlap[l]);
+          }
+          if (req_.cohesive_contacts) engaged = engaged | in_well;
         }
-#pragma omp simd
-        for (std::size_t p = c0; p < c1; ++p)
-          contact(p, pnx[p], pny[p], pnz[p], povl[p], Cohesion::enabled ? fcp[p] : 0.0, kAdvance);
-      }
-    };
-    if (req_.advance_history) forces_and_history(std::true_type{});
-    else forces_and_history(std::false_type{});
-    // 1d. Contact begin and end (rare) and measurements, in pair order.
-    EnergyTally t;
-    t.max_overlap = max_overlap;
-    std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
-    for (std::size_t p = p0; p < p1; ++p) {
-      const std::uint8_t state = st[p];
-      bool engaged = state == 2;
-      if constexpr (Cohesion::enabled)
-        engaged = engaged || (cohesive_contacts && state == 1 && cohesion.in_range(povl[p]));
-      if (engaged != (hbegin[p] >= 0)) {
-        const std::uint32_t a = pa[p], bb = pb[p];
-        double height;
-        if (state == 0) {
-          double dx, dy, dz;
-          separation(px, py, pz, a, bb, dx, dy, dz);
-          const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
-          const double radsum = prad[a] + prad[bb];
-          height = pz[bb] + (prad[bb] - 0.5 * (radsum - r)) * dz / r;
+        const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
+                                : simd8::load(pmeff + s0);
+        const V vx = vxi - simd8::gather(pvx, j), vy = vyi - simd8::gather(pvy, j), vz = vzi - simd8::gather(pvz, j);
+        const V vn = vx * nx + vy * ny + vz * nz;
+        const V f_spring = touching ? normal.spring(overlap) : V{};
+        const V f_damp = touching ? normal.damping(meff, vn) : V{};
+        // R_i w_i + R_j w_j, symmetric in i and j bit for bit.
+        const V wxj = simd8::gather(pwx, j), wyj = simd8::gather(pwy, j), wzj = simd8::gather(pwz, j);
+        V sx, sy, sz;
+        if constexpr (kUniform) {
+          sx = ri * (wxi + wxj);
+          sy = ri * (wyi + wyj);
+          sz = ri * (wzi + wzj);
         } else {
-          height = pz[bb] + prad[bb] * pnz[p] - 0.5 * povl[p] * pnz[p];
+          const V rs = 0.5 * (ri + rj), rd = 0.5 * (ri - rj);
+          sx = rs * (wxi + wxj) + rd * (wxi - wxj);
+          sy = rs * (wyi + wyj) + rd * (wyi - wyj);
+          sz = rs * (wzi + wzj) + rd * (wzi - wzj);
         }
-        if (engaged) {
-          hbegin[p] = req_.step;
-          hheight[p] = height;
-        } else {
-          if (ended) ended->push_back({pid[a], pid[bb], hbegin[p], req_.step, hheight[p], height});
-          hbegin[p] = -1;
+        const V vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
+                vt2 = vz - vn * nz - (sx * ny - sy * nx);
+        V ft0, ft1, ft2;
+        tangential.template apply_branch_free<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, f_spring + f_damp + f_coh,
+                                                        dt, u0, u1, u2, ft0, ft1, ft2);
+        u0 = touching ? u0 : V{};
+        u1 = touching ? u1 : V{};
+        u2 = touching ? u2 : V{};
+        simd8::store(hux + s0, u0);
+        simd8::store(huy + s0, u1);
+        simd8::store(huz + s0, u2);
+        ft0 = touching ? ft0 : V{};
+        ft1 = touching ? ft1 : V{};
+        ft2 = touching ? ft2 : V{};
+        fsx += f_spring * nx;
+        fsy += f_spring * ny;
+        fsz += f_spring * nz;
+        fdx += f_damp * nx;
+        fdy += f_damp * ny;
+        fdz += f_damp * nz;
+        if constexpr (Cohesion::enabled) {
+          fcx += f_coh * nx;
+          fcy += f_coh * ny;
+          fcz += f_coh * nz;
         }
-      }
-      if constexpr (kMeasure) {
-        const double overlap = povl[p];
-        if constexpr (Cohesion::enabled)
-          if (state != 0 && cohesion.in_range(overlap)) t.energy_cohesion += cohesion.energy(overlap);
-        if (state == 2) {
-          ++t.contacts;
-          t.energy_normal_spring += normal.energy(overlap);
-          const double u[3] = {hux[p], huy[p], huz[p]};
-          t.energy_tangential_spring += tangential.energy(u);
+        ftx += ft0;
+        fty += ft1;
+        ftz += ft2;
+        nftx += ny * ft2 - nz * ft1;
+        nfty += nz * ft0 - nx * ft2;
+        nftz += nx * ft1 - ny * ft0;
+        if constexpr (kMeasure) {
+          const M counted = touching & speaks;
+          contacts -= counted;  // true is -1
+          e_spring += counted ? normal.energy(overlap) : V{};
+          e_tangential += counted ? 0.5 * tangential.kt * (u0 * u0 + u1 * u1 + u2 * u2) : V{};
         }
-      }
-    }
-    scratch_.partial[b] = t;
-  }
-
-  // Stage 2 for the grains of block b.
-  __attribute__((noinline)) void gather(std::size_t b) {
-    GrainStore& g = g_;
-    const NeighbourList& list = list_;
-    const PairForces& pf = list.forces;
-    const double dt = req_.dt;
-    const bool setup = !req_.advance_history;
-    const bool kick = req_.kick;
-    const double gravity[3] = {req_.gravity[0], req_.gravity[1], req_.gravity[2]};
-    double* __restrict virial = kVirial ? req_.virial->data() : nullptr;
-    double* __restrict pvx = g.vx.data();
-    double* __restrict pvy = g.vy.data();
-    double* __restrict pvz = g.vz.data();
-    double* __restrict pwx = g.wx.data();
-    double* __restrict pwy = g.wy.data();
-    double* __restrict pwz = g.wz.data();
-    const double* __restrict prad = g.radius.data();
-    const double* __restrict pmass = g.mass.data();
-    const auto* __restrict pfrozen = g.frozen.data();
-    double* __restrict pfx = g.fx.data();
-    double* __restrict pfy = g.fy.data();
-    double* __restrict pfz = g.fz.data();
-    double* __restrict ptx_ = g.tx.data();
-    double* __restrict pty_ = g.ty.data();
-    double* __restrict ptz_ = g.tz.data();
-    const std::size_t* __restrict soff = list.offset.data();
-    const std::uint32_t* __restrict spair = list.slot_pair.data();
-    const double* __restrict pFx = pf.fx.data();
-    const double* __restrict pFy = pf.fy.data();
-    const double* __restrict pFz = pf.fz.data();
-    const double* __restrict pTx = pf.tx.data();
-    const double* __restrict pTy = pf.ty.data();
-    const double* __restrict pTz = pf.tz.data();
-    const std::uint32_t* __restrict pa = list.pair_a.data();
-    const std::uint32_t* __restrict pb = list.pair_b.data();
-    const double* __restrict px = g.x.data();
-    const double* __restrict py = g.y.data();
-    const double* __restrict pz = g.z.data();
-    double* __restrict sdx = scratch_.dx.data();
-    double* __restrict sdy = scratch_.dy.data();
-    double* __restrict sdz = scratch_.dz.data();
-    double* __restrict sax = scratch_.dax.data();
-    double* __restrict say = scratch_.day.data();
-    double* __restrict saz = scratch_.daz.data();
-    const std::size_t begin = b * kSweepBlock, end = std::min(g.size(), (b + 1) * kSweepBlock);
-    // 2a. The sums over slots, in neighbour-id order.
-    for (std::size_t i = begin; i < end; ++i) {
-      if constexpr (kVirial) for (int k = 0; k < 9; ++k) virial[9 * i + k] = 0.0;
-      double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
-      for (std::size_t s = soff[i]; s < soff[i + 1]; ++s) {  // frozen grains have no slots
-        const std::uint32_t slot = spair[s];
-        const std::uint32_t p = slot & ~NeighbourList::kSlotIsB;
-        const double sign = (slot & NeighbourList::kSlotIsB) ? -1.0 : 1.0;
-        fx += sign * pFx[p];
-        fy += sign * pFy[p];
-        fz += sign * pFz[p];
-        tx += pTx[p];
-        ty += pTy[p];
-        tz += pTz[p];
         if constexpr (kVirial) {
-          // r_ij (x) F_ij = r_ab (x) F_ab: each grain holds half of each
-          // pair. r_ab as the pair pass computed it (positions have not moved).
-          double d[3];
-          separation(px, py, pz, pa[p], pb[p], d[0], d[1], d[2]);
-          const double f[3] = {pFx[p], pFy[p], pFz[p]};
-          for (int r = 0; r < 3; ++r)
-            for (int c = 0; c < 3; ++c) virial[9 * i + 3 * r + c] += 0.5 * d[r] * f[c];
+          // Each grain holds half of r_ij (x) F_ij.
+          const V fn = f_spring + f_damp + f_coh;
+          const V f[3] = {fn * nx + ft0, fn * ny + ft1, fn * nz + ft2};
+          const V d[3] = {dx, dy, dz};
+          for (int a = 0; a < 3; ++a)
+            for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
         }
       }
-      pfx[i] = fx;
-      pfy[i] = fy;
-      pfz[i] = fz;
-      ptx_[i] = tx;
-      pty_[i] = ty;
-      ptz_[i] = tz;
+      const unsigned changed = simd8::bits(speaks & (engaged != before));
+      if (changed) log_events(changed, engaged, s0, i0, j, ended);
     }
-    // 2b. Gravity, the torque -R_i n x ft (the same on both grains of a
-    //     pair), the energy terms and the kick, grain by grain in a vector
-    //     loop; frozen grains get no force, torque or displacement.
-    double work_gravity = 0.0, pending = 0.0, telescoping = 0.0;
-#pragma omp simd reduction(+ : work_gravity, pending, telescoping)
-    for (std::size_t i = begin; i < end; ++i) {
-      const bool live = !pfrozen[i];
-      const double mi = pmass[i], ri = prad[i];
-      const double gx = live ? mi * gravity[0] : 0.0, gy = live ? mi * gravity[1] : 0.0,
-                   gz = live ? mi * gravity[2] : 0.0;
-      const double fx = pfx[i] + gx, fy = pfy[i] + gy, fz = pfz[i] + gz;
-      const double tx = ptx_[i] * -ri, ty = pty_[i] * -ri, tz = ptz_[i] * -ri;
-      pfx[i] = fx;
-      pfy[i] = fy;
-      pfz[i] = fz;
-      ptx_[i] = tx;
-      pty_[i] = ty;
-      ptz_[i] = tz;
-      // Energy budget: work over the trapezoid halves that meet at this
-      // evaluation, 1/2 F_k . (dx_{k-1} + dx_k) with dx_k = dt v_{k+1/2};
-      // before the first step only the half ahead counts, and v is v_0.
-      const double vxi = live ? pvx[i] : 0.0, vyi = live ? pvy[i] : 0.0, vzi = live ? pvz[i] : 0.0;
-      const double wxi = live ? pwx[i] : 0.0, wyi = live ? pwy[i] : 0.0, wzi = live ? pwz[i] : 0.0;
-      const double inv_m = 1.0 / mi, inv_i = 1.0 / moment_of_inertia(mi, ri);
-      const double half = setup ? 0.5 : 1.0;
-      const double cm = 0.5 * dt * dt * inv_m, ci = 0.5 * dt * dt * inv_i;
-      const double dxw = half * (dt * vxi + cm * fx), dyw = half * (dt * vyi + cm * fy),
-                   dzw = half * (dt * vzi + cm * fz);
-      sdx[i] = dxw;
-      sdy[i] = dyw;
-      sdz[i] = dzw;
-      sax[i] = half * (dt * wxi + ci * tx);
-      say[i] = half * (dt * wyi + ci * ty);
-      saz[i] = half * (dt * wzi + ci * tz);
-      work_gravity += gx * dxw + gy * dyw + gz * dzw;
-      const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
-      const double nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
-      pending += 0.5 * (fx * (dt * vxi + nm * fx) + fy * (dt * vyi + nm * fy) + fz * (dt * vzi + nm * fz)) +
-                 0.5 * (tx * (dt * wxi + ni * tx) + ty * (dt * wyi + ni * ty) + tz * (dt * wzi + ni * tz));
-      telescoping += 0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
-      if (kick && live) {  // the closing half kick of velocity Verlet
-        const double kick_m = half_kick_per_force(dt, mi), kick_i = half_kick_per_torque(dt, mi, ri);
-        pvx[i] = vxi + kick_m * fx;
-        pvy[i] = vyi + kick_m * fy;
-        pvz[i] = vzi + kick_m * fz;
-        pwx[i] = wxi + kick_i * tx;
-        pwy[i] = wyi + kick_i * ty;
-        pwz[i] = wzi + kick_i * tz;
-      }
-    }
-    scratch_.partial[b].work_gravity = work_gravity;
-    scratch_.partial[b].pending = pending;
-    scratch_.partial[b].telescoping = telescoping;
-  }
 
-  // Stage 3 for the pairs block b owns.
-  __attribute__((noinline)) void works(std::size_t b) {
-    const GrainStore& g = g_;
-    const NeighbourList& list = list_;
-    const PairForces& pf = list.forces;
-    const double* __restrict prad = g.radius.data();
-    const std::uint32_t* __restrict pa = list.pair_a.data();
-    const std::uint32_t* __restrict pb = list.pair_b.data();
-    const double* __restrict povl = pf.overlap.data();
-    const auto normal = normal_;
-    const double* __restrict fdp = pf.f_damp.data();
-    const double* __restrict fcp = pf.f_cohesion.data();
-    const double* __restrict pnx = pf.nx.data();
-    const double* __restrict pny = pf.ny.data();
-    const double* __restrict pnz = pf.nz.data();
-    const double* __restrict pFx = pf.fx.data();
-    const double* __restrict pFy = pf.fy.data();
-    const double* __restrict pFz = pf.fz.data();
-    const double* __restrict pTx = pf.tx.data();
-    const double* __restrict pTy = pf.ty.data();
-    const double* __restrict pTz = pf.tz.data();
-    const double* __restrict sdx = scratch_.dx.data();
-    const double* __restrict sdy = scratch_.dy.data();
-    const double* __restrict sdz = scratch_.dz.data();
-    const double* __restrict sax = scratch_.dax.data();
-    const double* __restrict say = scratch_.day.data();
-    const double* __restrict saz = scratch_.daz.data();
-    const double uniform_radius = uniform_radius_;
-    const std::size_t p0 = pair_begin(b), p1 = pair_end(b);
-    double w_spring = 0.0, w_damp = 0.0, w_coh = 0.0, w_tan = 0.0;
-#pragma omp simd reduction(+ : w_spring, w_damp, w_coh, w_tan)
-    for (std::size_t p = p0; p < p1; ++p) {
-      const std::uint32_t a = pa[p], bb = pb[p];
-      const double ddx = sdx[a] - sdx[bb], ddy = sdy[a] - sdy[bb], ddz = sdz[a] - sdz[bb];
-      const double nx = pnx[p], ny = pny[p], nz = pnz[p];
-      const double along = nx * ddx + ny * ddy + nz * ddz;
-      // The spring force as the pair pass had it (kn overlap where touching).
-      const double fs = povl[p] > 0.0 ? normal.spring(povl[p]) : 0.0, fd = fdp[p], fc = Cohesion::enabled ? fcp[p] : 0.0;
-      w_spring += fs * along;
-      w_damp += fd * along;
-      if constexpr (Cohesion::enabled) w_coh += fc * along;
-      // The tangential force ft = F_ab - fn n (to round-off), and the torque
-      // -R (n x ft) on each grain: its work -(n x ft) . (R_a dth_a + R_b dth_b).
-      const double fn = fs + fd + fc;
-      const double ftx = pFx[p] - fn * nx, fty = pFy[p] - fn * ny, ftz = pFz[p] - fn * nz;
-      const double ra = kUniform ? uniform_radius : prad[a], rb = kUniform ? uniform_radius : prad[bb];
-      const double rx = ra * sax[a] + rb * sax[bb], ry = ra * say[a] + rb * say[bb], rz = ra * saz[a] + rb * saz[bb];
-      w_tan += ftx * ddx + fty * ddy + ftz * ddz - (pTx[p] * rx + pTy[p] * ry + pTz[p] * rz);
+    // Per grain: gravity, force and torque, the energy terms and the kick;
+    // frozen grains get no force, torque or displacement.
+    const double* __restrict pmass = g.mass.data();
+    M live{};
+    for (std::size_t l = 0; l < valid; ++l) live[l] = g.frozen[i0 + l] ? 0 : -1;
+    const V mi = lanes(pmass, i0, valid, 1.0);
+    const V radius = lanes(prad, i0, valid, 1.0);
+    const V gx = live ? mi * req_.gravity[0] : V{}, gy = live ? mi * req_.gravity[1] : V{},
+            gz = live ? mi * req_.gravity[2] : V{};
+    const V fx = fsx + fdx + fcx + ftx + gx, fy = fsy + fdy + fcy + fty + gy, fz = fsz + fdz + fcz + ftz + gz;
+    const V tx = nftx * -radius, ty = nfty * -radius, tz = nftz * -radius;
+    put(g.fx.data(), i0, valid, fx);
+    put(g.fy.data(), i0, valid, fy);
+    put(g.fz.data(), i0, valid, fz);
+    put(g.tx.data(), i0, valid, tx);
+    put(g.ty.data(), i0, valid, ty);
+    put(g.tz.data(), i0, valid, tz);
+    // Energy budget: work over the trapezoid halves that meet at this
+    // evaluation, 1/2 F_k . (dx_{k-1} + dx_k) with dx_k = dt v_{k+1/2};
+    // before the first step only the half ahead counts, and v is v_0.
+    const bool setup = !req_.advance_history;
+    const V vx = live ? vxi : V{}, vy = live ? vyi : V{}, vz = live ? vzi : V{};
+    const V wx = live ? wxi : V{}, wy = live ? wyi : V{}, wz = live ? wzi : V{};
+    // moment_of_inertia() and half_kick_per_*() of integrator.hpp, lane by lane.
+    const V inv_m = 1.0 / mi, inv_i = 1.0 / (kInertiaFactor * mi * radius * radius);
+    const double half = setup ? 0.5 : 1.0;
+    const V cm = 0.5 * dt * dt * inv_m, ci = 0.5 * dt * dt * inv_i;
+    const V sdx = half * (dt * vx + cm * fx), sdy = half * (dt * vy + cm * fy), sdz = half * (dt * vz + cm * fz);
+    const V sax = half * (dt * wx + ci * tx), say = half * (dt * wy + ci * ty), saz = half * (dt * wz + ci * tz);
+    const V work_gravity = gx * sdx + gy * sdy + gz * sdz;
+    const V work_spring = fsx * sdx + fsy * sdy + fsz * sdz;
+    const V work_damp = fdx * sdx + fdy * sdy + fdz * sdz;
+    const V work_coh = fcx * sdx + fcy * sdy + fcz * sdz;
+    const V work_tan = ftx * sdx + fty * sdy + ftz * sdz + (tx * sax + ty * say + tz * saz);
+    const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
+    const V nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
+    const V pending = 0.5 * (fx * (dt * vx + nm * fx) + fy * (dt * vy + nm * fy) + fz * (dt * vz + nm * fz)) +
+                      0.5 * (tx * (dt * wx + ni * tx) + ty * (dt * wy + ni * ty) + tz * (dt * wz + ni * tz));
+    const V telescoping =
+        0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
+    if (req_.kick) {  // the closing half kick of velocity Verlet
+      const V kick_m = 0.5 * dt / mi, kick_i = 0.5 * dt / kInertiaFactor / (radius * radius * mi);
+      put(scratch_.vx.data(), i0, valid, live ? vxi + kick_m * fx : vxi);
+      put(scratch_.vy.data(), i0, valid, live ? vyi + kick_m * fy : vyi);
+      put(scratch_.vz.data(), i0, valid, live ? vzi + kick_m * fz : vzi);
+      put(scratch_.wx.data(), i0, valid, live ? wxi + kick_i * tx : wxi);
+      put(scratch_.wy.data(), i0, valid, live ? wyi + kick_i * ty : wyi);
+      put(scratch_.wz.data(), i0, valid, live ? wzi + kick_i * tz : wzi);
     }
-    EnergyTally& t = scratch_.partial[b];
-    t.work_normal_spring = w_spring;
-    t.work_normal_damping = w_damp;
-    t.work_cohesion = w_coh;
-    t.work_tangential = w_tan;
+    if constexpr (kVirial) {
+      double* virial = req_.virial->data();
+      for (std::size_t l = 0; l < valid; ++l)
+        for (int c = 0; c < 9; ++c) virial[9 * (i0 + l) + c] = vir[c][l];
+    }
+    // Lanes past the end hold zeros throughout (no slots, no velocity).
+    t.work_gravity += simd8::sum(work_gravity);
+    t.work_normal_spring += simd8::sum(work_spring);
+    t.work_normal_damping += simd8::sum(work_damp);
+    t.work_cohesion += simd8::sum(work_coh);
+    t.work_tangential += simd8::sum(work_tan);
+    t.pending += simd8::sum(pending);
+    t.telescoping += simd8::sum(telescoping);
+    for (int l = 0; l < simd8::kLanes; ++l) t.max_overlap = std::max(t.max_overlap, max_overlap[l]);
+    if constexpr (kMeasure) {
+      t.energy_normal_spring += simd8::sum(e_spring);
+      t.energy_tangential_spring += simd8::sum(e_tangential);
+      t.energy_cohesion += simd8::sum(e_cohesion);
+      for (int l = 0; l < simd8::kLanes; ++l) t.contacts += contacts[l];
+    }
   }
 
   GrainStore& g_;
@@ -518,6 +395,7 @@ class Sweep {
   Cohesion cohesion_{};
   double reach_;
   double uniform_radius_;
+  V mass_alone_, mass_pair_;  // kUniform: the effective mass against a frozen grain and a mobile one
 };
 
 // with_flags(f, b1, b2, ...) calls f(std::bool_constant<b1>{}, std::bool_constant<b2>{}, ...).
@@ -546,14 +424,14 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
   // damping or size dispersion runs code that does not evaluate them at all.
   static thread_local ForceScratch scratch;
   return with_flags(
-      [&](auto cohesive, auto damped, auto measure, auto virial, auto uniform) {
+      [&](auto cohesive, auto damped, auto measure, auto virial, auto uniform, auto advance) {
         using Cohesion = std::conditional_t<decltype(cohesive)::value, laws::GaussianCohesion, laws::NoCohesion>;
-        return Sweep<Cohesion, decltype(damped)::value, decltype(measure)::value, decltype(virial)::value,
-                     decltype(uniform)::value>(grains, list, box, laws_in, request, scratch)
+        return Kernel<Cohesion, decltype(damped)::value, decltype(measure)::value, decltype(virial)::value,
+                      decltype(uniform)::value, decltype(advance)::value>(grains, list, box, laws_in, request, scratch)
             .run();
       },
       p.has_cohesion(), p.has_tangential_damping(), request.measure, request.virial != nullptr,
-      list.uniform_radius() > 0.0);
+      list.uniform_radius() > 0.0 && list.uniform_mass() > 0.0, request.advance_history);
 }
 
 }  // namespace plugflow

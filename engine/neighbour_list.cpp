@@ -79,7 +79,10 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   CellGrid grid;
   grid.build(grains, box, 2.0 * max_radius + reach + skin);
 
-  auto for_each_candidate = [&](std::size_t i, auto&& visit) {
+  // The neighbours of grain i within reach + skin, nearest first (ties by id).
+  using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
+  auto candidates = [&](std::size_t i, std::vector<Candidate>& out) {
+    out.clear();
     const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i];
     const int c = grid.cell_of(xi, yi, zi);
     const int cx = c % grid.nx, cy = (c / grid.nx) % grid.ny, cz = c / (grid.nx * grid.ny);
@@ -93,151 +96,104 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
         const double dy = box.image_y(yi - grains.y[j]);
         const double dz = zi - grains.z[j];
         const double range = grains.radius[i] + grains.radius[j] + reach + skin;
-        if (dx * dx + dy * dy + dz * dz < range * range) visit(j);
+        const double rsq = dx * dx + dy * dy + dz * dz;
+        if (rsq < range * range) out.push_back({rsq, j});
       }
     }
+    std::sort(out.begin(), out.end(), [&](const Candidate& a, const Candidate& b) {
+      return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
+    });
   };
 
-  // Count, scan, fill the full view; then number the pairs by owner.
-  offset.assign(n + 1, 0);
-#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    if (grains.frozen[i]) continue;
-    std::size_t count = 0;
-    for_each_candidate(i, [&](std::uint32_t) { ++count; });
-    offset[i + 1] = count;
-  }
-  std::partial_sum(offset.begin(), offset.end(), offset.begin());
-  const std::size_t slots = offset[n];
-  neighbour.resize(slots);
-  slot_pair.resize(slots);
-  // owns(i, j): i evaluates the pair (the smaller store index, or the mobile
-  // one of a mobile-frozen pair), so that a sweep in store order meets every
-  // pair of a grain by the time it reaches the grain. The arithmetic of a
-  // pair is oriented by id (a = smaller id) whoever owns it.
-  auto owns = [&](std::size_t i, std::uint32_t j) { return grains.frozen[j] || i < j; };
-  pair_offset.assign(n + 1, 0);
-#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    if (grains.frozen[i]) continue;
-    std::size_t s = offset[i];
-    for_each_candidate(i, [&](std::uint32_t j) { neighbour[s++] = j; });
-    std::sort(neighbour.begin() + static_cast<std::ptrdiff_t>(offset[i]),
-              neighbour.begin() + static_cast<std::ptrdiff_t>(offset[i + 1]),
-              [&](std::uint32_t a, std::uint32_t b) { return grains.id[a] < grains.id[b]; });
-    std::size_t owned = 0;
-    for (s = offset[i]; s < offset[i + 1]; ++s) owned += owns(i, neighbour[s]) ? 1 : 0;
-    pair_offset[i + 1] = owned;
-  }
-  std::partial_sum(pair_offset.begin(), pair_offset.end(), pair_offset.begin());
-  const std::size_t pairs = pair_offset[n];
-  pair_a.resize(pairs);
-  pair_b.resize(pairs);
-  pair_meff.resize(pairs);
-  ux.assign(pairs, 0.0);
-  uy.assign(pairs, 0.0);
-  uz.assign(pairs, 0.0);
-  begin_step.assign(pairs, -1);
-  begin_height.assign(pairs, 0.0);
-  forces.resize(pairs);
-
-  // Owned slots first: they number the pairs and bring back their history.
-#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    std::size_t p = pair_offset[i];
-    for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
-      const std::uint32_t j = neighbour[s];
-      if (!owns(i, j)) continue;
-      const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
-      slot_pair[s] = static_cast<std::uint32_t>(p) | (id_i < id_j ? 0u : kSlotIsB);
-      pair_a[p] = id_i < id_j ? static_cast<std::uint32_t>(i) : j;
-      pair_b[p] = id_i < id_j ? j : static_cast<std::uint32_t>(i);
-      const double mi = grains.mass[i], mj = grains.mass[j];
-      pair_meff[p] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
-      if (const ContactRecord* rec = history.find(std::min(id_i, id_j), std::max(id_i, id_j))) {
-        ux[p] = rec->ux;
-        uy[p] = rec->uy;
-        uz[p] = rec->uz;
-        begin_step[p] = rec->begin_step;
-        begin_height[p] = rec->begin_height;
-      }
-      ++p;
+  // Count, then lay out the groups, then fill them.
+  count.assign(n, 0);
+#pragma omp parallel if (n > parallel_threshold())
+  {
+    std::vector<Candidate> found;
+#pragma omp for schedule(dynamic, 256)
+    for (std::size_t i = 0; i < n; ++i) {
+      if (grains.frozen[i]) continue;
+      candidates(i, found);
+      count[i] = static_cast<std::uint32_t>(found.size());
     }
   }
-  // The other slots take the pair from the owner's slot that names them.
-#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
-      const std::uint32_t j = neighbour[s];
-      if (owns(i, j)) continue;
-      const auto first = neighbour.begin() + static_cast<std::ptrdiff_t>(offset[j]);
-      const auto last = neighbour.begin() + static_cast<std::ptrdiff_t>(offset[j + 1]);
-      const auto it = std::lower_bound(first, last, grains.id[i],
-                                       [&](std::uint32_t k, std::int64_t id) { return grains.id[k] < id; });
-      slot_pair[s] = (slot_pair[static_cast<std::size_t>(it - neighbour.begin())] & ~kSlotIsB) |
-                     (grains.id[i] < grains.id[j] ? 0u : kSlotIsB);
-    }
+  const std::size_t group_count = (n + kGroupSize - 1) / kGroupSize;
+  group_offset.assign(group_count + 1, 0);
+  for (std::size_t G = 0; G < group_count; ++G) {
+    std::uint32_t deepest = 0;
+    for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) deepest = std::max(deepest, count[i]);
+    group_offset[G + 1] = group_offset[G] + kGroupSize * deepest;
   }
-  plan_sweep(grains, owns);
-  min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
-  uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
-  ++builds_;
-}
-
-template <class Owns>
-void NeighbourList::plan_sweep(const GrainStore& grains, Owns&& owns) {
-  const std::size_t n = grains.size();
-  const std::size_t blocks = (n + kSweepBlock - 1) / kSweepBlock;
-  sweep.assign(blocks, SweepBlock{});
-  for (std::size_t b = 0; b < blocks; ++b) {
-    SweepBlock& blk = sweep[b];
-    blk.first_owner = blk.partners_lo = blk.partners_hi = static_cast<std::uint32_t>(b);
-    const std::size_t end = std::min(n, (b + 1) * kSweepBlock);
-    for (std::size_t i = b * kSweepBlock; i < end; ++i) {
-      blk.work += 1.0 + static_cast<double>(offset[i + 1] - offset[i]) +
-                  2.0 * static_cast<double>(pair_offset[i + 1] - pair_offset[i]);
-      for (std::size_t s = offset[i]; s < offset[i + 1]; ++s) {
-        const std::uint32_t j = neighbour[s];
-        const auto bj = static_cast<std::uint32_t>(j / kSweepBlock);
-        if (owns(i, j)) {
-          blk.partners_lo = std::min(blk.partners_lo, bj);
-          blk.partners_hi = std::max(blk.partners_hi, bj);
-        } else {
-          blk.first_owner = std::min(blk.first_owner, bj);
+  const std::size_t slots = group_offset[group_count];
+  neighbour.assign(slots, 0);
+  meff.assign(slots, 0.0);
+  ux.assign(slots, 0.0);
+  uy.assign(slots, 0.0);
+  uz.assign(slots, 0.0);
+  begin_step.assign(slots, -1);
+  begin_height.assign(slots, 0.0);
+  flags.assign(slots, 0);
+#pragma omp parallel if (n > parallel_threshold())
+  {
+    std::vector<Candidate> found;
+#pragma omp for schedule(dynamic, 32)
+    for (std::size_t G = 0; G < group_count; ++G) {
+      for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
+        if (grains.frozen[i]) continue;
+        candidates(i, found);
+        for (std::size_t k = 0; k < found.size(); ++k) {
+          const std::size_t s = slot(i, k);
+          const std::uint32_t j = found[k].second;
+          neighbour[s] = j;
+          const double mi = grains.mass[i], mj = grains.mass[j];
+          meff[s] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
+          const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
+          const bool speaks = grains.frozen[j] || id_i < id_j;
+          flags[s] = (speaks ? kSpeaks : 0) | (grains.frozen[j] ? kPartnerFrozen : 0);
+          if (const ContactRecord* rec = history.find(std::min(id_i, id_j), std::max(id_i, id_j))) {
+            const double sign = id_i < id_j ? 1.0 : -1.0;  // the record is oriented from the smaller id
+            ux[s] = sign * rec->ux;
+            uy[s] = sign * rec->uy;
+            uz[s] = sign * rec->uz;
+            if (speaks && rec->begin_step >= 0) {
+              begin_step[s] = rec->begin_step;
+              begin_height[s] = rec->begin_height;
+              flags[s] |= kEngaged;
+            }
+          }
         }
       }
     }
   }
-  for (SweepBlock& blk : sweep) {
-    blk.gather_lo = blk.first_owner;
-    for (std::uint32_t k = blk.partners_lo; k <= blk.partners_hi; ++k)
-      blk.gather_lo = std::min(blk.gather_lo, sweep[k].first_owner);
-  }
+  min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
+  uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
+  const auto [lightest, heaviest] = std::minmax_element(grains.mass.begin(), grains.mass.end());
+  uniform_mass_ = n > 0 && *lightest == *heaviest ? *lightest : 0.0;
+  ++builds_;
 }
 
-void PairForces::resize(std::size_t pairs) {
-  f_cohesion.clear();
-  state.assign(pairs, 0);
-  for (std::vector<double>* v :
-       {&f_damp, &nx, &ny, &nz, &fx, &fy, &fz, &tx, &ty, &tz, &overlap})
-    v->assign(pairs, 0.0);
+std::size_t NeighbourList::slot_count() const {
+  std::size_t total = 0;
+  for (std::uint32_t c : count) total += c;
+  return total;
 }
 
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
   std::vector<ContactRecord> records;
-  const std::size_t n = pair_offset.empty() ? 0 : pair_offset.size() - 1;
-  for (std::size_t i = 0; i < n; ++i) {
-    for (std::size_t p = pair_offset[i]; p < pair_offset[i + 1]; ++p) {
-      if (begin_step[p] < 0) continue;
-      const std::uint32_t j = pair_partner(i, p);
+  for (std::size_t i = 0; i < count.size(); ++i) {
+    for (std::size_t k = 0; k < count[i]; ++k) {
+      const std::size_t s = slot(i, k);
+      if (!(flags[s] & kSpeaks) || begin_step[s] < 0) continue;
+      const std::uint32_t j = neighbour[s];
+      const double sign = grains.id[i] < grains.id[j] ? 1.0 : -1.0;  // to the smaller id's orientation
       ContactRecord r;
       r.id_a = std::min(grains.id[i], grains.id[j]);
       r.id_b = std::max(grains.id[i], grains.id[j]);
-      r.ux = ux[p];
-      r.uy = uy[p];
-      r.uz = uz[p];
-      r.begin_step = begin_step[p];
-      r.begin_height = begin_height[p];
+      r.ux = sign * ux[s];
+      r.uy = sign * uy[s];
+      r.uz = sign * uz[s];
+      r.begin_step = begin_step[s];
+      r.begin_height = begin_height[s];
       records.push_back(r);
     }
   }

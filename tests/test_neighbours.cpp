@@ -2,6 +2,8 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <array>
+#include <map>
 #include <random>
 #include <set>
 #include <utility>
@@ -30,8 +32,13 @@ PairSet brute_force(const GrainStore& g, const Box& box, double reach) {
 PairSet listed(const GrainStore& g, const NeighbourList& list) {
   PairSet pairs;
   for (std::size_t i = 0; i < g.size(); ++i)
-    for (std::size_t s = list.offset[i]; s < list.offset[i + 1]; ++s) pairs.insert({g.id[i], g.id[list.neighbour[s]]});
+    for (std::size_t k = 0; k < list.count[i]; ++k) pairs.insert({g.id[i], g.id[list.neighbour[list.slot(i, k)]]});
   return pairs;
+}
+
+double distance_sq(const GrainStore& g, const Box& box, std::size_t i, std::size_t j) {
+  const double dx = box.image_x(g.x[i] - g.x[j]), dy = box.image_y(g.y[i] - g.y[j]), dz = g.z[i] - g.z[j];
+  return dx * dx + dy * dy + dz * dz;
 }
 
 GrainStore random_grains(std::size_t n, const Box& box, double height, std::uint64_t seed) {
@@ -60,31 +67,38 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
       const PairSet got = listed(g, list);
       CHECK(got.size() == expected.size());
       CHECK(got == expected);
-      // Each pair once, owned by the smaller id or the mobile grain, named by both its slots.
-      std::size_t mobile_pairs = 0, frozen_pairs = 0;
-      for (std::size_t i = 0; i < g.size(); ++i)
-        for (std::size_t p = list.pair_offset[i]; p < list.pair_offset[i + 1]; ++p) {
-          const std::uint32_t j = list.pair_partner(i, p);
-          CHECK((g.frozen[j] || g.id[i] < g.id[j]));
-          ++(g.frozen[j] ? frozen_pairs : mobile_pairs);
-        }
-      CHECK(2 * mobile_pairs + frozen_pairs == list.slot_count());
-      for (std::size_t i = 0; i < g.size(); ++i)
-        for (std::size_t s = list.offset[i]; s < list.offset[i + 1]; ++s) {
-          const std::size_t p = list.pair_of_slot(s);
-          const std::uint32_t j = list.neighbour[s];
-          const bool owner = g.frozen[j] || g.id[i] < g.id[j];
-          CHECK(list.pair_partner(owner ? i : j, p) == (owner ? j : static_cast<std::uint32_t>(i)));
-          // a is the smaller id; the slot says which side the grain is on.
-          CHECK(g.id[list.pair_a[p]] < g.id[list.pair_b[p]]);
-          CHECK(((list.slot_pair[s] & NeighbourList::kSlotIsB) != 0) == (g.id[i] > g.id[j]));
-        }
-      // Frozen grains list nothing; each list is sorted by neighbour id.
+      // Mobile pairs have a slot on each side, frozen partners one; the
+      // representative is the smaller id or the mobile grain.
+      std::map<std::pair<std::int64_t, std::int64_t>, int> slots_of_pair, speakers;
       for (std::size_t i = 0; i < g.size(); ++i) {
-        if (g.frozen[i]) CHECK(list.offset[i + 1] == list.offset[i]);
-        for (std::size_t s = list.offset[i] + 1; s < list.offset[i + 1]; ++s)
-          CHECK(g.id[list.neighbour[s - 1]] < g.id[list.neighbour[s]]);
+        if (g.frozen[i]) CHECK(list.count[i] == 0);
+        for (std::size_t k = 0; k < list.count[i]; ++k) {
+          const std::size_t s = list.slot(i, k);
+          const std::uint32_t j = list.neighbour[s];
+          const auto key = std::make_pair(std::min(g.id[i], g.id[j]), std::max(g.id[i], g.id[j]));
+          ++slots_of_pair[key];
+          const bool speaks = (list.flags[s] & NeighbourList::kSpeaks) != 0;
+          CHECK(speaks == (g.frozen[j] || g.id[i] < g.id[j]));
+          CHECK(((list.flags[s] & NeighbourList::kPartnerFrozen) != 0) == (g.frozen[j] != 0));
+          CHECK((list.flags[s] & NeighbourList::kEngaged) == 0);
+          if (speaks) ++speakers[key];
+          // Nearest first, ties by id.
+          if (k > 0) {
+            const std::uint32_t prev = list.neighbour[list.slot(i, k - 1)];
+            const double dp = distance_sq(g, box, i, prev), dj = distance_sq(g, box, i, j);
+            CHECK((dp < dj || (dp == dj && g.id[prev] < g.id[j])));
+          }
+        }
       }
+      for (const auto& [key, slots] : slots_of_pair) CHECK(speakers[key] == 1);
+      // Groups are as deep as their deepest grain.
+      for (std::size_t G = 0; G < list.groups(); ++G) {
+        std::uint32_t deepest = 0;
+        for (std::size_t i = G * kGroupSize; i < std::min(g.size(), (G + 1) * kGroupSize); ++i)
+          deepest = std::max(deepest, list.count[i]);
+        CHECK(list.depth(G) == deepest);
+      }
+      CHECK(list.padded_slot_count() == list.group_offset.back());
     }
   }
 }
@@ -94,16 +108,30 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   GrainStore g = random_grains(300, box, 5.0, 9);
   NeighbourList list;
   list.build(g, box, 0.0, 0.1, ContactTable{});
-  // Mark every listed pair as a contact with a history derived from the ids.
+  // Mark every listed pair as a contact with a history derived from the ids,
+  // each slot's u oriented from its own grain, the begin on the representative.
+  auto expected_u = [&](std::int64_t id_i, std::int64_t id_j) {
+    const double sign = id_i < id_j ? 1.0 : -1.0;
+    return std::array<double, 3>{sign * static_cast<double>(std::min(id_i, id_j)),
+                                 sign * static_cast<double>(std::max(id_i, id_j)), sign * 0.5};
+  };
+  std::size_t pairs = 0;
   for (std::size_t i = 0; i < g.size(); ++i)
-    for (std::size_t p = list.pair_offset[i]; p < list.pair_offset[i + 1]; ++p) {
-      const auto a = std::min(g.id[i], g.id[list.pair_partner(i, p)]), b = std::max(g.id[i], g.id[list.pair_partner(i, p)]);
-      list.ux[p] = static_cast<double>(a);
-      list.uy[p] = static_cast<double>(b);
-      list.uz[p] = 0.5;
-      list.begin_step[p] = a + b;
+    for (std::size_t k = 0; k < list.count[i]; ++k) {
+      const std::size_t s = list.slot(i, k);
+      const std::uint32_t j = list.neighbour[s];
+      const auto u = expected_u(g.id[i], g.id[j]);
+      list.ux[s] = u[0];
+      list.uy[s] = u[1];
+      list.uz[s] = u[2];
+      if (list.flags[s] & NeighbourList::kSpeaks) {
+        list.begin_step[s] = g.id[i] + g.id[j];
+        list.flags[s] |= NeighbourList::kEngaged;
+        ++pairs;
+      }
     }
   const ContactTable history = list.extract_history(g);
+  CHECK(history.records().size() == pairs);
   std::vector<std::size_t> order(g.size());
   for (std::size_t k = 0; k < order.size(); ++k) order[k] = (k * 37) % order.size();  // 37 coprime to 300
   g.permute(order);
@@ -111,14 +139,18 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   rebuilt.build(g, box, 0.0, 0.1, history);
   std::size_t carried = 0;
   for (std::size_t i = 0; i < g.size(); ++i)
-    for (std::size_t s = rebuilt.offset[i]; s < rebuilt.offset[i + 1]; ++s) {
-      const auto a = std::min(g.id[i], g.id[rebuilt.neighbour[s]]), b = std::max(g.id[i], g.id[rebuilt.neighbour[s]]);
-      const std::size_t p = rebuilt.pair_of_slot(s);  // both slots of a pair name the same pair
-      CHECK(rebuilt.ux[p] == static_cast<double>(a));
-      CHECK(rebuilt.uy[p] == static_cast<double>(b));
-      CHECK(rebuilt.begin_step[p] == a + b);
+    for (std::size_t k = 0; k < rebuilt.count[i]; ++k) {
+      const std::size_t s = rebuilt.slot(i, k);
+      const std::uint32_t j = rebuilt.neighbour[s];
+      const auto u = expected_u(g.id[i], g.id[j]);
+      CHECK(rebuilt.ux[s] == u[0]);
+      CHECK(rebuilt.uy[s] == u[1]);
+      CHECK(rebuilt.uz[s] == u[2]);
+      const bool speaks = (rebuilt.flags[s] & NeighbourList::kSpeaks) != 0;
+      CHECK(((rebuilt.flags[s] & NeighbourList::kEngaged) != 0) == speaks);
+      if (speaks) CHECK(rebuilt.begin_step[s] == g.id[i] + g.id[j]);
       ++carried;
     }
   CHECK(carried == list.slot_count());
-  CHECK(rebuilt.pair_count() == list.pair_count());
+  CHECK(rebuilt.slot_count() == list.slot_count());
 }

@@ -8,12 +8,16 @@ struct NormalHooke {
   double kn;
   double gamma_n;
 
-  double spring(double overlap) const { return kn * overlap; }
+  // On doubles or on simd8::V (eight pairs).
+  template <class T>
+  T spring(T overlap) const { return kn * overlap; }
   // normal_speed = v_ab . n (negative while approaching)
-  double damping(double effective_mass, double normal_speed) const {
+  template <class T>
+  T damping(T effective_mass, T normal_speed) const {
     return -effective_mass * gamma_n * normal_speed;
   }
-  double energy(double overlap) const { return 0.5 * kn * overlap * overlap; }
+  template <class T>
+  T energy(T overlap) const { return 0.5 * kn * overlap * overlap; }
 };
 
 }  // namespace plugflow::laws

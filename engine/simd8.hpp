@@ -1,0 +1,115 @@
+#pragma once
+// Eight doubles as one value (GCC vector extensions), for the force kernel:
+// one lane per grain of a group of 8 consecutive store indices. Arithmetic
+// is written with the ordinary operators; the few things the extensions do
+// not have (gather, sqrt, any-lane tests) are here, as AVX-512 intrinsics
+// where the target has them and as lane loops everywhere else (the same
+// results: IEEE sqrt and plain loads either way).
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
+namespace plugflow::simd8 {
+
+inline constexpr int kLanes = 8;
+
+using V = double __attribute__((vector_size(64)));          // 8 doubles
+using M = std::int64_t __attribute__((vector_size(64)));    // 8 lane masks: -1 true, 0 false (or 8 int64)
+using I = std::uint32_t __attribute__((vector_size(32)));   // 8 indices
+using U8 = std::uint8_t __attribute__((vector_size(8)));    // 8 flags
+
+inline V broadcast(double x) { return V{} + x; }
+inline V load(const double* p) {
+  V v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline void store(double* p, V v) { std::memcpy(p, &v, sizeof v); }
+inline M load(const std::int64_t* p) {
+  M v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline void store(std::int64_t* p, M v) { std::memcpy(p, &v, sizeof v); }
+inline I load(const std::uint32_t* p) {
+  I v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline U8 load8(const std::uint8_t* p) {
+  U8 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline M widen(I v) { return __builtin_convertvector(v, M); }
+inline M widen(U8 v) { return __builtin_convertvector(v, M); }
+
+inline V gather(const double* base, I index) {
+#if defined(__AVX512F__)
+  return _mm512_i32gather_pd(reinterpret_cast<__m256i>(index), base, 8);
+#else
+  V v;
+  for (int l = 0; l < kLanes; ++l) v[l] = base[index[l]];
+  return v;
+#endif
+}
+
+inline V sqrt(V x) {
+#if defined(__AVX512F__)
+  return _mm512_sqrt_pd(x);
+#else
+  for (int l = 0; l < kLanes; ++l) x[l] = std::sqrt(x[l]);
+  return x;
+#endif
+}
+
+// 1 / sqrt(x) to about 1 ulp, without the divider: with AVX-512, the
+// 14-bit estimate and two Newton steps (error ~ 2^-56 plus round-off: a
+// few ulp, not correctly rounded, but the same bits for the same x, so the
+// two slots of a pair still agree); elsewhere 1 / sqrt. Used where the
+// divider's latency would bind (the pair distance, the Coulomb scale).
+inline V rsqrt(V x) {
+#if defined(__AVX512F__)
+  V y = _mm512_rsqrt14_pd(x);
+  y = y * (1.5 - 0.5 * x * y * y);
+  y = y * (1.5 - 0.5 * x * y * y);
+  return y;
+#else
+  for (int l = 0; l < kLanes; ++l) x[l] = 1.0 / std::sqrt(x[l]);
+  return x;
+#endif
+}
+inline V abs(V x) { return reinterpret_cast<V>(reinterpret_cast<M>(x) & INT64_MAX); }
+inline V select(M m, V a, V b) { return m ? a : b; }
+inline V max(V a, V b) { return a > b ? a : b; }
+
+// Bit l set where lane l of m is true.
+inline unsigned bits(M m) {
+#if defined(__AVX512F__)
+  return _mm512_test_epi64_mask(reinterpret_cast<__m512i>(m), reinterpret_cast<__m512i>(m));
+#else
+  unsigned b = 0;
+  for (int l = 0; l < kLanes; ++l) b |= (m[l] != 0 ? 1u : 0u) << l;
+  return b;
+#endif
+}
+inline bool any(M m) { return bits(m) != 0; }
+
+inline double sum(V v) {  // lane order, for the per-group tallies
+  double s = 0.0;
+  for (int l = 0; l < kLanes; ++l) s += v[l];
+  return s;
+}
+
+// The same helpers on plain doubles, so that a contact law written once
+// runs on either (engine/laws).
+inline double select(bool m, double a, double b) { return m ? a : b; }
+inline double sqrt(double x) { return std::sqrt(x); }
+inline double rsqrt(double x) { return 1.0 / std::sqrt(x); }
+inline double abs(double x) { return std::fabs(x); }
+
+}  // namespace plugflow::simd8
