@@ -9,8 +9,10 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 # -march=native by default: the force loop is written to vectorise (AVX2 /
-# AVX-512 with FMA); tools/build builds on the machine that runs. OFF gives
-# a portable x86-64 binary (results then differ in the last bits: no FMA).
+# AVX-512); tools/build builds on the machine that runs. OFF gives a
+# portable x86-64 binary (results then differ in the last bits: the
+# portable kernel uses exact 1/sqrt where AVX-512 has an estimate and Newton
+# steps, see engine/simd8.hpp).
 option(PLUGFLOW_NATIVE "Compile with -march=native (not portable to other CPUs)" ON)
 option(PLUGFLOW_TESTS "Build the test suite" ON)
 

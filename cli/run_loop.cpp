@@ -133,9 +133,13 @@ void RunLoop::checkpoint(const std::string& why) {
   log_ << line.str() << "\n" << std::flush;
 }
 
+bool RunLoop::progress_due(double now) const {
+  return now - wall_last_progress_ >= (isatty(STDERR_FILENO) ? 1.0 : 10.0);
+}
+
 void RunLoop::progress(bool final) {
   const double now = wall_seconds();
-  if (!final && now - wall_last_progress_ < (isatty(STDERR_FILENO) ? 1.0 : 10.0)) return;
+  if (!final && !progress_due(now)) return;
   wall_last_progress_ = now;
   const double rate = static_cast<double>(sim_.step - step_start_) / std::max(1e-9, now - wall_start_);
   const std::int64_t end = end_step();
@@ -169,7 +173,8 @@ RunOutcome RunLoop::run() {
   bool stop = steady_enough();
   const double checkpoint_seconds = 60.0 * scene_.checkpoint_minutes;
   while (!stop && (end_step() < 0 || sim_.step < end_step())) {
-    if (const int sig = signals::stop_requested()) {
+    const int sig = signals::stop_requested();
+    if (sig && !sim_.ahead()) {
       checkpoint(std::string("signal ") + (sig == SIGINT ? "SIGINT" : "SIGTERM"));
       progress(true);
       std::ostringstream line;
@@ -183,7 +188,17 @@ RunOutcome RunLoop::run() {
     const bool last = end_step() >= 0 && next == end_step();
     const bool dump = scene_.dump_every > 0 && next % scene_.dump_every == 0;
     const bool thermo = next % scene_.thermo_every == 0 || last;
-    sim_.advance(thermo || dump, dump ? &virial : nullptr);
+    // A step whose end state nothing below reads may take the next step's
+    // opening kick and drift in its own pass (Simulation::advance); a
+    // signal, a checkpoint or a progress line that comes due waits for the
+    // end of a plain step (at most one step later).
+    const double now = wall_seconds();
+    const bool looked_at = last || thermo || dump || sig != 0 || signals::checkpoint_requested() ||
+                           (scene_.checkpoint_every > 0 && next % scene_.checkpoint_every == 0) ||
+                           (checkpoint_seconds > 0 && now - wall_last_checkpoint_ >= checkpoint_seconds) ||
+                           progress_due(now);
+    sim_.advance(thermo || dump, dump ? &virial : nullptr, !looked_at);
+    if (sim_.ahead()) continue;  // nothing below may look at this state
     if (thermo) drain_contacts();
     if (thermo) write_observables();
     if (dump) write_frame(virial);

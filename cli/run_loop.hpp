@@ -41,6 +41,7 @@ class RunLoop {
   void flush_outputs();
   void checkpoint(const std::string& why);
   void progress(bool final);
+  bool progress_due(double now) const;  // a progress line is due at wall time now
   void say(const std::string& line);
   std::int64_t end_step() const;
 

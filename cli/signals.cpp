@@ -27,6 +27,8 @@ void install() {
 
 int stop_requested() { return g_stop; }
 
+bool checkpoint_requested() { return g_checkpoint != 0; }
+
 bool take_checkpoint_request() {
   if (!g_checkpoint) return false;
   g_checkpoint = 0;

@@ -9,5 +9,7 @@ void install();
 int stop_requested();
 // True once per SIGUSR1.
 bool take_checkpoint_request();
+// Whether a SIGUSR1 waits to be taken (does not take it).
+bool checkpoint_requested();
 
 }  // namespace plugflow::signals

@@ -18,6 +18,7 @@ struct EnergyTally {
   // Filled only on measuring evaluations.
   double energy_normal_spring = 0, energy_tangential_spring = 0, energy_cohesion = 0;
   std::int64_t contacts = 0;
+  bool beyond_skin = false;  // with ForceRequest::drift_next: the drift took a grain beyond skin / 2
 
   void add(const EnergyTally& o) {
     work_gravity += o.work_gravity;
@@ -32,6 +33,7 @@ struct EnergyTally {
     energy_tangential_spring += o.energy_tangential_spring;
     energy_cohesion += o.energy_cohesion;
     contacts += o.contacts;
+    beyond_skin = beyond_skin || o.beyond_skin;
   }
   double work_total() const {
     return work_gravity + work_normal_spring + work_normal_damping + work_tangential + work_cohesion;

@@ -26,6 +26,7 @@ struct ForceScratch {
   std::vector<EnergyTally> partial;            // per block
   std::vector<std::vector<ContactEnd>> ended;  // per block
   std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
+  std::vector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
 };
 
 struct Laws {
@@ -90,12 +91,19 @@ class Kernel {
     if (req_.kick)
       for (std::vector<double>* v : {&scratch_.vx, &scratch_.vy, &scratch_.vz, &scratch_.wx, &scratch_.wy, &scratch_.wz})
         v->resize(n);
-#pragma omp parallel for schedule(dynamic, 1) if (n > parallel_threshold())
+    if (req_.kick && req_.drift_next)
+      for (std::vector<double>* v : {&scratch_.x, &scratch_.y, &scratch_.z}) v->resize(n);
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
     for (std::size_t b = 0; b < blocks; ++b) {
       EnergyTally t;  // local: neighbouring blocks' tallies share cache lines
       std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
       for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G) group(G, t, ended);
       scratch_.partial[b] = t;
+    }
+    if (req_.kick && req_.drift_next) {
+      std::swap(g_.x, scratch_.x);
+      std::swap(g_.y, scratch_.y);
+      std::swap(g_.z, scratch_.z);
     }
     if (req_.kick) {
       std::swap(g_.vx, scratch_.vx);
@@ -124,6 +132,12 @@ class Kernel {
   static void put(double* p, std::size_t i0, std::size_t valid, V v) {
     if (valid == simd8::kLanes) return simd8::store(p + i0, v);
     for (std::size_t l = 0; l < valid; ++l) p[i0 + l] = v[l];
+  }
+  static void put3(std::vector<double>& x, std::vector<double>& y, std::vector<double>& z, std::size_t i0,
+                   std::size_t valid, V a, V b, V c) {
+    put(x.data(), i0, valid, a);
+    put(y.data(), i0, valid, b);
+    put(z.data(), i0, valid, c);
   }
   V image_near(V d, double length) const {
     const double half = 0.5 * length;
@@ -195,7 +209,8 @@ class Kernel {
     const V wxi = lanes(pwx, i0, valid, 0.0), wyi = lanes(pwy, i0, valid, 0.0), wzi = lanes(pwz, i0, valid, 0.0);
     const V ri = kUniform ? simd8::broadcast(uniform_radius_) : lanes(prad, i0, valid, 1.0);
     M real{};  // slots per lane
-    for (std::size_t l = 0; l < valid; ++l) real[l] = list.count[i0 + l];
+    if (valid == simd8::kLanes) real = simd8::widen(simd8::load(list.count.data() + i0));
+    else for (std::size_t l = 0; l < valid; ++l) real[l] = list.count[i0 + l];
 
     V fsx{}, fsy{}, fsz{}, fdx{}, fdy{}, fdz{}, fcx{}, fcy{}, fcz{}, ftx{}, fty{}, ftz{}, nftx{}, nfty{}, nftz{};
     V max_overlap{};
@@ -318,19 +333,18 @@ class Kernel {
     // frozen grains get no force, torque or displacement.
     const double* __restrict pmass = g.mass.data();
     M live{};
-    for (std::size_t l = 0; l < valid; ++l) live[l] = g.frozen[i0 + l] ? 0 : -1;
+    if (valid == simd8::kLanes) live = simd8::widen(simd8::load8(g.frozen.data() + i0)) == 0;
+    else for (std::size_t l = 0; l < valid; ++l) live[l] = g.frozen[i0 + l] ? 0 : -1;
     const V mi = lanes(pmass, i0, valid, 1.0);
     const V radius = lanes(prad, i0, valid, 1.0);
     const V gx = live ? mi * req_.gravity[0] : V{}, gy = live ? mi * req_.gravity[1] : V{},
             gz = live ? mi * req_.gravity[2] : V{};
     const V fx = fsx + fdx + fcx + ftx + gx, fy = fsy + fdy + fcy + fty + gy, fz = fsz + fdz + fcz + ftz + gz;
     const V tx = nftx * -radius, ty = nfty * -radius, tz = nftz * -radius;
-    put(g.fx.data(), i0, valid, fx);
-    put(g.fy.data(), i0, valid, fy);
-    put(g.fz.data(), i0, valid, fz);
-    put(g.tx.data(), i0, valid, tx);
-    put(g.ty.data(), i0, valid, ty);
-    put(g.tz.data(), i0, valid, tz);
+    if (!req_.drift_next) {  // else the next opening kick is taken here and nothing reads them
+      put3(g.fx, g.fy, g.fz, i0, valid, fx, fy, fz);
+      put3(g.tx, g.ty, g.tz, i0, valid, tx, ty, tz);
+    }
     // Energy budget: work over the trapezoid halves that meet at this
     // evaluation, 1/2 F_k . (dx_{k-1} + dx_k) with dx_k = dt v_{k+1/2};
     // before the first step only the half ahead counts, and v is v_0.
@@ -356,12 +370,28 @@ class Kernel {
         0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
     if (req_.kick) {  // the closing half kick of velocity Verlet
       const V kick_m = 0.5 * dt / mi, kick_i = 0.5 * dt / kInertiaFactor / (radius * radius * mi);
-      put(scratch_.vx.data(), i0, valid, live ? vxi + kick_m * fx : vxi);
-      put(scratch_.vy.data(), i0, valid, live ? vyi + kick_m * fy : vyi);
-      put(scratch_.vz.data(), i0, valid, live ? vzi + kick_m * fz : vzi);
-      put(scratch_.wx.data(), i0, valid, live ? wxi + kick_i * tx : wxi);
-      put(scratch_.wy.data(), i0, valid, live ? wyi + kick_i * ty : wyi);
-      put(scratch_.wz.data(), i0, valid, live ? wzi + kick_i * tz : wzi);
+      V nvx = live ? vxi + kick_m * fx : vxi, nvy = live ? vyi + kick_m * fy : vyi,
+        nvz = live ? vzi + kick_m * fz : vzi;
+      V nwx = live ? wxi + kick_i * tx : wxi, nwy = live ? wyi + kick_i * ty : wyi,
+        nwz = live ? wzi + kick_i * tz : wzi;
+      if (req_.drift_next) {  // kick_and_drift() of the next step, bit for bit (explicit FMAs in both)
+        using simd8::fma;
+        const V step = simd8::broadcast(dt);
+        nvx = live ? fma(kick_m, fx, nvx) : nvx;
+        nvy = live ? fma(kick_m, fy, nvy) : nvy;
+        nvz = live ? fma(kick_m, fz, nvz) : nvz;
+        nwx = live ? fma(kick_i, tx, nwx) : nwx;
+        nwy = live ? fma(kick_i, ty, nwy) : nwy;
+        nwz = live ? fma(kick_i, tz, nwz) : nwz;
+        const V x1 = live ? fma(step, nvx, xi) : xi, y1 = live ? fma(step, nvy, yi) : yi,
+                z1 = live ? fma(step, nvz, zi) : zi;
+        put3(scratch_.x, scratch_.y, scratch_.z, i0, valid, x1, y1, z1);
+        const V dx = x1 - lanes(g.x_built.data(), i0, valid, 0.0), dy = y1 - lanes(g.y_built.data(), i0, valid, 0.0),
+                dz = z1 - lanes(g.z_built.data(), i0, valid, 0.0);
+        if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
+      }
+      put3(scratch_.vx, scratch_.vy, scratch_.vz, i0, valid, nvx, nvy, nvz);
+      put3(scratch_.wx, scratch_.wy, scratch_.wz, i0, valid, nwx, nwy, nwz);
     }
     if constexpr (kVirial) {
       double* virial = req_.virial->data();

@@ -30,6 +30,12 @@ struct ForceRequest {
   bool advance_history = true;  // false for the evaluation before the first step
   bool measure = false;         // potential energies and contact count
   bool kick = false;            // then the closing half kick of v and w with the new forces
+  // With kick: then also the next step's opening half kick and drift, so
+  // that the store holds x_{k+1} and v_{k+1/2} (not v_k; the forces are not
+  // stored), and the tally says whether a grain moved beyond skin / 2 of
+  // its position at the last list build (Simulation::advance).
+  bool drift_next = false;
+  double skin = 0.0;
   std::vector<double>* virial = nullptr;  // if set: 9 per grain, sum_j r_ij (x) F_ij / 2
   std::vector<ContactEnd>* ended = nullptr;  // if set: contacts that ended
   // Contact begin/end (NeighbourList::begin_step, the log): false: while the

@@ -2,6 +2,7 @@
 #include "engine/parallel.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <vector>
 
@@ -43,7 +44,6 @@ struct Motion {
 }  // namespace
 
 bool kick_and_drift(GrainStore& g, double dt, double skin) {
-  const double limit_sq = 0.25 * skin * skin;
   const std::size_t n = g.size();
   const Motion m(g);
   double* __restrict x = m.x;
@@ -72,18 +72,17 @@ bool kick_and_drift(GrainStore& g, double dt, double skin) {
   for (std::size_t i = 0; i < n; ++i) {
     if (frozen[i]) continue;
     const double kick_m = half_kick_per_force(dt, mass[i]);
-    vx[i] += kick_m * fx[i];
-    vy[i] += kick_m * fy[i];
-    vz[i] += kick_m * fz[i];
-    x[i] += dt * vx[i];
-    y[i] += dt * vy[i];
-    z[i] += dt * vz[i];
+    vx[i] = std::fma(kick_m, fx[i], vx[i]);
+    vy[i] = std::fma(kick_m, fy[i], vy[i]);
+    vz[i] = std::fma(kick_m, fz[i], vz[i]);
+    x[i] = std::fma(dt, vx[i], x[i]);
+    y[i] = std::fma(dt, vy[i], y[i]);
+    z[i] = std::fma(dt, vz[i], z[i]);
     const double kick_i = half_kick_per_torque(dt, mass[i], radius[i]);
-    wx[i] += kick_i * tx[i];
-    wy[i] += kick_i * ty[i];
-    wz[i] += kick_i * tz[i];
-    const double dx = x[i] - x_built[i], dy = y[i] - y_built[i], dz = z[i] - z_built[i];
-    exceeded |= (dx * dx + dy * dy + dz * dz > limit_sq) ? 1 : 0;
+    wx[i] = std::fma(kick_i, tx[i], wx[i]);
+    wy[i] = std::fma(kick_i, ty[i], wy[i]);
+    wz[i] = std::fma(kick_i, tz[i], wz[i]);
+    exceeded |= beyond_skin(x[i] - x_built[i], y[i] - y_built[i], z[i] - z_built[i], skin) ? 1 : 0;
   }
   return exceeded != 0;
 }

@@ -2,6 +2,7 @@
 // Velocity Verlet for translation and rotation (SPEC 3), moment of inertia
 // 0.4 m R^2. Frozen grains are never integrated.
 #include "engine/grain_store.hpp"
+#include "engine/simd8.hpp"
 
 namespace plugflow {
 
@@ -19,7 +20,17 @@ inline double half_kick_per_torque(double dt, double mass, double radius) {
 // true if some grain is now more than skin / 2 from where it was at the last
 // neighbour-list build: the list must be rebuilt (checked in the same pass).
 // The closing half kick is taken by the force loop (ForceRequest::kick).
+// The opening half kick and the drift of every mobile grain; true if one
+// has moved more than skin / 2 from its position at the last list build.
+// Written with explicit FMAs: the force kernel takes the same kick and
+// drift for the next step in its own pass (ForceRequest::drift_next) and the
+// two must agree bit for bit.
 bool kick_and_drift(GrainStore& grains, double dt, double skin);
+// The rebuild criterion |x - x_built|^2 > (skin / 2)^2, on doubles or simd8::V.
+template <class T>
+auto beyond_skin(T dx, T dy, T dz, double skin) {
+  return simd8::fma(dx, dx, simd8::fma(dy, dy, dz * dz)) > 0.25 * skin * skin;
+}
 
 struct KineticEnergy {
   double translational = 0, rotational = 0;

@@ -83,6 +83,20 @@ inline V rsqrt(V x) {
   return x;
 #endif
 }
+// a * b + c rounded once, whatever the optimiser does with the code
+// around it (GCC's contraction of a * b + c into an FMA depends on the rest
+// of the function: a product used twice is not fused). For arithmetic that
+// two code paths must do bit for bit alike (integrator.cpp).
+inline V fma(V a, V b, V c) {
+#if defined(__AVX512F__)
+  return _mm512_fmadd_pd(a, b, c);
+#else
+  for (int l = 0; l < kLanes; ++l) c[l] = std::fma(a[l], b[l], c[l]);
+  return c;
+#endif
+}
+inline double fma(double a, double b, double c) { return std::fma(a, b, c); }
+
 inline V abs(V x) { return reinterpret_cast<V>(reinterpret_cast<M>(x) & INT64_MAX); }
 inline V select(M m, V a, V b) { return m ? a : b; }
 inline V max(V a, V b) { return a > b ? a : b; }

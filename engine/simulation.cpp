@@ -72,13 +72,18 @@ void Simulation::restore_list(const ContactTable& history) {
   grains.z = std::move(z);
 }
 
-void Simulation::advance(bool measure, std::vector<double>* virial) {
-  const bool moved_far = kick_and_drift(grains, settings.dt, settings.skin);
+void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_next) {
+  const bool moved_far = ahead_ ? ahead_beyond_skin_ : kick_and_drift(grains, settings.dt, settings.skin);
+  ahead_ = false;
   ++step;
   if (moved_far) rebuild();
   ForceRequest r = request(true, measure, virial);
   r.kick = true;
+  r.drift_next = drift_next;
+  r.skin = settings.skin;
   const EnergyTally tally = compute_forces(grains, list, box, params, r);
+  ahead_ = drift_next;
+  ahead_beyond_skin_ = tally.beyond_skin;
   check_health(tally);
   account(tally);
   if (measure) last_measured = tally;
@@ -139,6 +144,7 @@ void Simulation::check_energy(const Observables& row) {
 }
 
 Observables Simulation::observe() const {
+  if (ahead_) throw std::logic_error("Simulation::observe() called between a drift_next step and the next advance()");
   Observables o;
   o.step = step;
   o.time = time();

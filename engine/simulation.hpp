@@ -82,7 +82,15 @@ class Simulation {
   // Rebuilds the list from saved state without evaluating forces (resume).
   void restore_list(const ContactTable& history);
   // One velocity-Verlet step; measure = also potential energies and contacts.
-  void advance(bool measure = false, std::vector<double>* virial = nullptr);
+  // drift_next: also take the next step's opening half kick and drift in
+  // the same pass over the grains (one pass less over memory). The store
+  // then holds x_{k+1} and v_{k+1/2} instead of x_k and v_k until the next
+  // advance(), which goes on from there: the trajectory is bitwise the same.
+  // Nothing may read the state in between (observe() refuses to); the run
+  // loop asks for it only before steps whose state it does not look at.
+  void advance(bool measure = false, std::vector<double>* virial = nullptr, bool drift_next = false);
+  // True between an advance(..., drift_next = true) and the next advance().
+  bool ahead() const { return ahead_; }
 
   double time() const { return static_cast<double>(step) * settings.dt; }
   double current_angle_deg() const { return step >= settings.tilt_step ? settings.angle_deg : 0.0; }
@@ -102,6 +110,8 @@ class Simulation {
 
  private:
   void rebuild();
+  bool ahead_ = false;
+  bool ahead_beyond_skin_ = false;  // with ahead_: the drift left the skin, rebuild first
   void account(const EnergyTally& tally);
   void check_health(const EnergyTally& tally) const;
   ForceRequest request(bool advance_history, bool measure, std::vector<double>* virial);

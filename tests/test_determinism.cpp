@@ -55,14 +55,18 @@ const GrainStore& settled_pile(bool polydisperse) {
 }
 
 // Tilts the settled pile to 24 degrees and runs it for `steps`.
+// fused: most steps take the next step's opening kick and drift in the
+// force pass (Simulation::advance's drift_next), every 7th and the last not.
 std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion,
-                             bool polydisperse = false) {
+                             bool polydisperse = false, bool fused = false, std::int64_t* builds = nullptr,
+                             double skin = 0.0) {
   omp_set_num_threads(threads);
   const std::size_t threshold = parallel_threshold();
   parallel_threshold() = 0;  // thread even this small pile
   Simulation sim = falling_pile(0, cohesion);
   sim.grains = settled_pile(polydisperse);
   sim.params.gamma_t = 10.0;
+  if (skin > 0.0) sim.settings.skin = skin;
   if (shuffle) {
     std::vector<std::size_t> order(sim.grains.size());
     std::iota(order.begin(), order.end(), 0);
@@ -70,7 +74,8 @@ std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, doub
     sim.grains.permute(order);
   }
   sim.setup();
-  for (std::int64_t k = 1; k <= steps; ++k) sim.advance(k == steps);
+  for (std::int64_t k = 1; k <= steps; ++k) sim.advance(k == steps, nullptr, fused && k != steps && k % 7 != 0);
+  if (builds) *builds = sim.list.builds();
   std::vector<double> s = state_by_id(sim);
   const Observables o = sim.observe();
   for (double v : {o.kinetic_translational, o.work_gravity, o.dissipation_normal, o.dissipation_friction,
@@ -101,4 +106,20 @@ TEST_CASE("determinism: shuffling the grain order does not change the physics") 
   const std::vector<double> shuffled = run_pile(2, true, 1000, 0.8);
   REQUIRE(plain.size() == shuffled.size());
   CHECK(std::equal(plain.begin(), plain.end(), shuffled.begin()));
+}
+
+TEST_CASE("determinism: the fused next-step kick and drift give bitwise the same run as separate ones") {
+  for (bool polydisperse : {false, true}) {
+    for (double cohesion : {0.0, 0.8}) {
+      CAPTURE(polydisperse);
+      CAPTURE(cohesion);
+      std::int64_t builds = 0;
+      // A thin skin, so that the fused drift decides list rebuilds too.
+      const std::vector<double> plain = run_pile(2, false, 1000, cohesion, polydisperse, false, nullptr, 0.002);
+      const std::vector<double> fused = run_pile(2, false, 1000, cohesion, polydisperse, true, &builds, 0.002);
+      CHECK(builds >= 10);
+      REQUIRE(plain.size() == fused.size());
+      CHECK(std::equal(plain.begin(), plain.end(), fused.begin()));
+    }
+  }
 }
