@@ -202,7 +202,7 @@ class Kernel {
     double* __restrict hux = list.ux.data();
     double* __restrict huy = list.uy.data();
     double* __restrict huz = list.uz.data();
-    const std::uint8_t* __restrict pflags = list.flags.data();
+    std::uint8_t* __restrict pflags = list.flags.data();
 
     const V xi = lanes(px, i0, valid, 0.0), yi = lanes(py, i0, valid, 0.0), zi = lanes(pz, i0, valid, 0.0);
     const V vxi = lanes(pvx, i0, valid, 0.0), vyi = lanes(pvy, i0, valid, 0.0), vzi = lanes(pvz, i0, valid, 0.0);
@@ -234,9 +234,8 @@ class Kernel {
         const V interact = radsum + reach_;
         in_reach = in_list & (rsq < interact * interact);
       }
-      V u0 = simd8::load(hux + s0), u1 = simd8::load(huy + s0), u2 = simd8::load(huz + s0);
-      const M held = (u0 != 0.0) | (u1 != 0.0) | (u2 != 0.0);
       const M flags = simd8::widen(simd8::load8(pflags + s0));
+      const M held = (flags & NeighbourList::kHeld) != 0;  // u is zero elsewhere: not even loaded
       const M before = (flags & NeighbourList::kEngaged) != 0;
       const M speaks = (flags & NeighbourList::kSpeaks) != 0;
       M engaged = touching;
@@ -281,6 +280,7 @@ class Kernel {
         }
         const V vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
                 vt2 = vz - vn * nz - (sx * ny - sy * nx);
+        V u0 = simd8::load(hux + s0), u1 = simd8::load(huy + s0), u2 = simd8::load(huz + s0);
         V ft0, ft1, ft2;
         tangential.template apply_branch_free<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, f_spring + f_damp + f_coh,
                                                         dt, u0, u1, u2, ft0, ft1, ft2);
@@ -290,6 +290,8 @@ class Kernel {
         simd8::store(hux + s0, u0);
         simd8::store(huy + s0, u1);
         simd8::store(huz + s0, u2);
+        const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
+        simd8::store(pflags + s0, simd8::narrow(next_flags));
         ft0 = touching ? ft0 : V{};
         ft1 = touching ? ft1 : V{};
         ft2 = touching ? ft2 : V{};

@@ -155,6 +155,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
             ux[s] = sign * rec->ux;
             uy[s] = sign * rec->uy;
             uz[s] = sign * rec->uz;
+            if (ux[s] != 0.0 || uy[s] != 0.0 || uz[s] != 0.0) flags[s] |= kHeld;
             if (speaks && rec->begin_step >= 0) {
               begin_step[s] = rec->begin_step;
               begin_height[s] = rec->begin_height;

@@ -47,10 +47,11 @@ class NeighbourList {
   std::vector<std::uint32_t> neighbour;    // per slot: the partner's store index (padding: 0)
   std::vector<double> meff;                // per slot: effective mass (the mobile grain's if one is frozen)
   std::vector<double> ux, uy, uz;          // per slot: history u, oriented from this slot's grain
-  std::vector<std::uint8_t> flags;         // per slot: kSpeaks | kEngaged | kPartnerFrozen
+  std::vector<std::uint8_t> flags;         // per slot: kSpeaks | kEngaged | kPartnerFrozen | kHeld
   static constexpr std::uint8_t kSpeaks = 1;         // the pair's representative
   static constexpr std::uint8_t kEngaged = 2;        // in contact (on representatives: begin_step >= 0)
   static constexpr std::uint8_t kPartnerFrozen = 4;
+  static constexpr std::uint8_t kHeld = 8;           // u may be nonzero (touched at the last evaluation)
   // Per slot, on representatives, read and written only when a contact
   // begins or ends: -1 not in contact.
   std::vector<std::int64_t> begin_step;

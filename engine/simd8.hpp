@@ -45,7 +45,9 @@ inline U8 load8(const std::uint8_t* p) {
   std::memcpy(&v, p, sizeof v);
   return v;
 }
+inline void store(std::uint8_t* p, U8 v) { std::memcpy(p, &v, sizeof v); }
 inline M widen(I v) { return __builtin_convertvector(v, M); }
+inline U8 narrow(M v) { return __builtin_convertvector(v, U8); }
 inline M widen(U8 v) { return __builtin_convertvector(v, M); }
 
 inline V gather(const double* base, I index) {
