@@ -76,6 +76,7 @@ class Kernel {
         mass_alone_(simd8::broadcast(list.uniform_mass())),
         mass_pair_(simd8::broadcast(list.uniform_mass() * list.uniform_mass() /
                                     (list.uniform_mass() + list.uniform_mass()))) {  // as the list's meff
+    if constexpr (kUniform) uniform_inertia_ = Inertia(mass_alone_, simd8::broadcast(uniform_radius_), req.dt);
     if constexpr (Cohesion::enabled) cohesion_ = laws_in.cohesion;
   }
 
@@ -133,6 +134,17 @@ class Kernel {
     if (valid == simd8::kLanes) return simd8::store(p + i0, v);
     for (std::size_t l = 0; l < valid; ++l) p[i0 + l] = v[l];
   }
+  // 1/m, 1/I and the half kicks per force and torque (moment_of_inertia()
+  // and half_kick_per_*() of integrator.hpp), lane by lane; for one kind of
+  // grain computed once (the same values).
+  struct Inertia {
+    V inv_m, inv_i, kick_m, kick_i;
+    Inertia() = default;
+    Inertia(V mass, V radius, double dt)
+        : inv_m(1.0 / mass), inv_i(1.0 / (kInertiaFactor * mass * radius * radius)), kick_m(0.5 * dt / mass),
+          kick_i(0.5 * dt / kInertiaFactor / (radius * radius * mass)) {}
+  };
+
   static void put3(std::vector<double>& x, std::vector<double>& y, std::vector<double>& z, std::size_t i0,
                    std::size_t valid, V a, V b, V c) {
     put(x.data(), i0, valid, a);
@@ -337,8 +349,9 @@ class Kernel {
     M live{};
     if (valid == simd8::kLanes) live = simd8::widen(simd8::load8(g.frozen.data() + i0)) == 0;
     else for (std::size_t l = 0; l < valid; ++l) live[l] = g.frozen[i0 + l] ? 0 : -1;
-    const V mi = lanes(pmass, i0, valid, 1.0);
-    const V radius = lanes(prad, i0, valid, 1.0);
+    const V mi = kUniform ? mass_alone_ : lanes(pmass, i0, valid, 1.0);
+    const V radius = kUniform ? ri : lanes(prad, i0, valid, 1.0);
+    const Inertia in = kUniform ? uniform_inertia_ : Inertia(mi, radius, dt);
     const V gx = live ? mi * req_.gravity[0] : V{}, gy = live ? mi * req_.gravity[1] : V{},
             gz = live ? mi * req_.gravity[2] : V{};
     const V fx = fsx + fdx + fcx + ftx + gx, fy = fsy + fdy + fcy + fty + gy, fz = fsz + fdz + fcz + ftz + gz;
@@ -353,8 +366,7 @@ class Kernel {
     const bool setup = !req_.advance_history;
     const V vx = live ? vxi : V{}, vy = live ? vyi : V{}, vz = live ? vzi : V{};
     const V wx = live ? wxi : V{}, wy = live ? wyi : V{}, wz = live ? wzi : V{};
-    // moment_of_inertia() and half_kick_per_*() of integrator.hpp, lane by lane.
-    const V inv_m = 1.0 / mi, inv_i = 1.0 / (kInertiaFactor * mi * radius * radius);
+    const V inv_m = in.inv_m, inv_i = in.inv_i;
     const double half = setup ? 0.5 : 1.0;
     const V cm = 0.5 * dt * dt * inv_m, ci = 0.5 * dt * dt * inv_i;
     const V sdx = half * (dt * vx + cm * fx), sdy = half * (dt * vy + cm * fy), sdz = half * (dt * vz + cm * fz);
@@ -371,7 +383,7 @@ class Kernel {
     const V telescoping =
         0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
     if (req_.kick) {  // the closing half kick of velocity Verlet
-      const V kick_m = 0.5 * dt / mi, kick_i = 0.5 * dt / kInertiaFactor / (radius * radius * mi);
+      const V kick_m = in.kick_m, kick_i = in.kick_i;
       V nvx = live ? vxi + kick_m * fx : vxi, nvy = live ? vyi + kick_m * fy : vyi,
         nvz = live ? vzi + kick_m * fz : vzi;
       V nwx = live ? wxi + kick_i * tx : wxi, nwy = live ? wyi + kick_i * ty : wyi,
@@ -428,6 +440,7 @@ class Kernel {
   double reach_;
   double uniform_radius_;
   V mass_alone_, mass_pair_;  // kUniform: the effective mass against a frozen grain and a mobile one
+  Inertia uniform_inertia_;   // kUniform
 };
 
 // with_flags(f, b1, b2, ...) calls f(std::bool_constant<b1>{}, std::bool_constant<b2>{}, ...).
