@@ -260,15 +260,9 @@ class Kernel {
         V f_coh{};
         if constexpr (Cohesion::enabled) {
           const auto cohesion = cohesion_;
-          const unsigned reach_bits = simd8::bits(in_reach);
-          M in_well{};
-          for (int l = 0; l < simd8::kLanes; ++l) {
-            if (!(reach_bits >> l & 1u) || !cohesion.in_range(overlap[l])) continue;
-            in_well[l] = -1;
-            f_coh[l] = cohesion.force(overlap[l]);
-            if constexpr (kMeasure)
-              if (speaks[l]) e_cohesion[l] += cohesion.energy(overlap[l]);
-          }
+          const M in_well = in_reach & cohesion.in_range(overlap);
+          f_coh = in_well ? cohesion.force(overlap) : V{};
+          if constexpr (kMeasure) e_cohesion += in_well & speaks ? cohesion.energy(overlap) : V{};
           if (req_.cohesive_contacts) engaged = engaged | in_well;
         }
         const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)

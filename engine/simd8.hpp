@@ -99,6 +99,26 @@ inline V fma(V a, V b, V c) {
 }
 inline double fma(double a, double b, double c) { return std::fma(a, b, c); }
 
+// e^x to about 1 ulp (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2,
+// a degree-13 Taylor polynomial in explicit FMAs, then 2^k from the
+// exponent bits); 0 below -708. Not glibc's exp bit for bit, but the same
+// bits for the same x on every call.
+inline V exp(V x) {
+  const V xc = x < -708.0 ? -708.0 : (x > 709.0 ? 709.0 : x);
+  const V shifter = broadcast(0x1.8p52);
+  const V k = fma(xc, broadcast(1.4426950408889634), shifter) - shifter;  // nearest integer to x / ln 2
+  const V r = fma(k, broadcast(-1.9082149292705877e-10), fma(k, broadcast(-0.693147180369123816490), xc));
+  V p = broadcast(1.0 / 6227020800.0);  // 1/13!
+  const double c[13] = {1.0 / 479001600.0, 1.0 / 39916800.0, 1.0 / 3628800.0, 1.0 / 362880.0, 1.0 / 40320.0,
+                        1.0 / 5040.0,      1.0 / 720.0,      1.0 / 120.0,      1.0 / 24.0,     1.0 / 6.0,
+                        0.5,               1.0,              1.0};
+  for (double ci : c) p = fma(p, r, broadcast(ci));
+  const M bits = (__builtin_convertvector(k, M) + 1023) << 52;
+  const V e = p * reinterpret_cast<V>(bits);
+  return x < -708.0 ? V{} : e;
+}
+inline double exp(double x) { return std::exp(x); }
+
 inline V abs(V x) { return reinterpret_cast<V>(reinterpret_cast<M>(x) & INT64_MAX); }
 inline V select(M m, V a, V b) { return m ? a : b; }
 inline V max(V a, V b) { return a > b ? a : b; }

@@ -4,6 +4,8 @@
 // NoCohesion is the empty default: kernels built with it contain no cohesion code.
 #include <cmath>
 
+#include "engine/simd8.hpp"
+
 namespace plugflow::laws {
 
 struct GaussianCohesion {
@@ -12,11 +14,16 @@ struct GaussianCohesion {
   double inv_width_sq;    // 1 / ell^2
   double overlap_cutoff;  // -ell * cutoff (negative)
 
-  bool in_range(double overlap) const { return overlap > overlap_cutoff; }
-  double force(double overlap) const {
-    return 2.0 * depth * overlap * inv_width_sq * std::exp(-overlap * overlap * inv_width_sq);
+  // On doubles or on simd8::V (eight pairs; simd8::exp there, within 1 ulp
+  // of std::exp).
+  template <class T>
+  auto in_range(T overlap) const { return overlap > overlap_cutoff; }
+  template <class T>
+  T force(T overlap) const {
+    return 2.0 * depth * overlap * inv_width_sq * simd8::exp(-overlap * overlap * inv_width_sq);
   }
-  double energy(double overlap) const { return -depth * std::exp(-overlap * overlap * inv_width_sq); }
+  template <class T>
+  T energy(T overlap) const { return -depth * simd8::exp(-overlap * overlap * inv_width_sq); }
 };
 
 struct NoCohesion {
