@@ -126,7 +126,13 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   }
   const std::size_t slots = group_offset[group_count];
   neighbour.assign(slots, 0);
-  meff.assign(slots, 0.0);
+  min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
+  uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
+  const auto [lightest, heaviest] = std::minmax_element(grains.mass.begin(), grains.mass.end());
+  uniform_mass_ = n > 0 && *lightest == *heaviest ? *lightest : 0.0;
+  const bool one_kind = uniform_radius_ > 0.0 && uniform_mass_ > 0.0;  // the kernel computes meff then
+  if (one_kind) std::vector<double>().swap(meff);
+  else meff.assign(slots, 0.0);
   ux.assign(slots, 0.0);
   uy.assign(slots, 0.0);
   uz.assign(slots, 0.0);
@@ -146,7 +152,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
           const std::uint32_t j = found[k].second;
           neighbour[s] = j;
           const double mi = grains.mass[i], mj = grains.mass[j];
-          meff[s] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
+          if (!one_kind) meff[s] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
           const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
           const bool speaks = grains.frozen[j] || id_i < id_j;
           flags[s] = (speaks ? kSpeaks : 0) | (grains.frozen[j] ? kPartnerFrozen : 0);
@@ -166,10 +172,6 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
       }
     }
   }
-  min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
-  uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
-  const auto [lightest, heaviest] = std::minmax_element(grains.mass.begin(), grains.mass.end());
-  uniform_mass_ = n > 0 && *lightest == *heaviest ? *lightest : 0.0;
   ++builds_;
 }
 
