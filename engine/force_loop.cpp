@@ -96,10 +96,10 @@ class Kernel {
       for (std::vector<double>* v : {&scratch_.x, &scratch_.y, &scratch_.z}) v->resize(n);
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
     for (std::size_t b = 0; b < blocks; ++b) {
-      EnergyTally t;  // local: neighbouring blocks' tallies share cache lines
+      LaneTally t;
       std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
       for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G) group(G, t, ended);
-      scratch_.partial[b] = t;
+      scratch_.partial[b] = t.sum();
     }
     if (req_.kick && req_.drift_next) {
       std::swap(g_.x, scratch_.x);
@@ -191,7 +191,32 @@ class Kernel {
     }
   }
 
-  void group(std::size_t G, EnergyTally& t, std::vector<ContactEnd>* ended) {
+  // A block's tally, lane by lane (summed over lanes once per block).
+  struct LaneTally {
+    V work_gravity{}, work_spring{}, work_damp{}, work_coh{}, work_tan{}, pending{}, telescoping{};
+    V max_overlap{}, e_spring{}, e_tangential{}, e_cohesion{};
+    M contacts{};
+    bool beyond_skin = false;
+    EnergyTally sum() const {
+      EnergyTally t;
+      t.work_gravity = simd8::sum(work_gravity);
+      t.work_normal_spring = simd8::sum(work_spring);
+      t.work_normal_damping = simd8::sum(work_damp);
+      t.work_cohesion = simd8::sum(work_coh);
+      t.work_tangential = simd8::sum(work_tan);
+      t.pending = simd8::sum(pending);
+      t.telescoping = simd8::sum(telescoping);
+      for (int l = 0; l < simd8::kLanes; ++l) t.max_overlap = std::max(t.max_overlap, max_overlap[l]);
+      t.energy_normal_spring = simd8::sum(e_spring);
+      t.energy_tangential_spring = simd8::sum(e_tangential);
+      t.energy_cohesion = simd8::sum(e_cohesion);
+      for (int l = 0; l < simd8::kLanes; ++l) t.contacts += contacts[l];
+      t.beyond_skin = beyond_skin;
+      return t;
+    }
+  };
+
+  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended) {
     GrainStore& g = g_;
     NeighbourList& list = list_;
     const std::size_t n = g.size();
@@ -407,19 +432,19 @@ class Kernel {
         for (int c = 0; c < 9; ++c) virial[9 * (i0 + l) + c] = vir[c][l];
     }
     // Lanes past the end hold zeros throughout (no slots, no velocity).
-    t.work_gravity += simd8::sum(work_gravity);
-    t.work_normal_spring += simd8::sum(work_spring);
-    t.work_normal_damping += simd8::sum(work_damp);
-    t.work_cohesion += simd8::sum(work_coh);
-    t.work_tangential += simd8::sum(work_tan);
-    t.pending += simd8::sum(pending);
-    t.telescoping += simd8::sum(telescoping);
-    for (int l = 0; l < simd8::kLanes; ++l) t.max_overlap = std::max(t.max_overlap, max_overlap[l]);
+    t.work_gravity += work_gravity;
+    t.work_spring += work_spring;
+    t.work_damp += work_damp;
+    t.work_coh += work_coh;
+    t.work_tan += work_tan;
+    t.pending += pending;
+    t.telescoping += telescoping;
+    t.max_overlap = simd8::max(t.max_overlap, max_overlap);
     if constexpr (kMeasure) {
-      t.energy_normal_spring += simd8::sum(e_spring);
-      t.energy_tangential_spring += simd8::sum(e_tangential);
-      t.energy_cohesion += simd8::sum(e_cohesion);
-      for (int l = 0; l < simd8::kLanes; ++l) t.contacts += contacts[l];
+      t.e_spring += e_spring;
+      t.e_tangential += e_tangential;
+      t.e_cohesion += e_cohesion;
+      t.contacts += contacts;
     }
   }
 
