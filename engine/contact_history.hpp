@@ -4,6 +4,7 @@
 // misassign it. Inside the force loop it lives in neighbour-list slots (for
 // streaming); between builds and in checkpoints it lives in this table.
 #include <cstdint>
+#include <utility>
 #include <vector>
 
 namespace plugflow {
@@ -22,6 +23,8 @@ class ContactTable {
   explicit ContactTable(std::vector<ContactRecord> records = {});
   const ContactRecord* find(std::int64_t id_a, std::int64_t id_b) const;
   const std::vector<ContactRecord>& records() const { return records_; }
+  // The sorted records, moved out (no copy of a table that is about to go).
+  std::vector<ContactRecord> release() && { return std::move(records_); }
 
  private:
   std::vector<ContactRecord> records_;

@@ -182,7 +182,14 @@ std::size_t NeighbourList::slot_count() const {
 }
 
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
+  std::size_t held = 0;
+  for (std::size_t i = 0; i < count.size(); ++i)
+    for (std::size_t k = 0; k < count[i]; ++k) {
+      const std::size_t s = slot(i, k);
+      held += (flags[s] & kSpeaks) && begin_step[s] >= 0 ? 1 : 0;
+    }
   std::vector<ContactRecord> records;
+  records.reserve(held);  // exactly: 56 B per contact, no growth slack
   for (std::size_t i = 0; i < count.size(); ++i) {
     for (std::size_t k = 0; k < count[i]; ++k) {
       const std::size_t s = slot(i, k);

@@ -201,7 +201,7 @@ CheckpointState capture_checkpoint(const Simulation& sim, const std::string& sce
   s.step = sim.step;
   s.settings = sim.settings;
   s.grains = sim.grains;
-  s.contacts = sim.list.extract_history(sim.grains).records();
+  s.contacts = sim.list.extract_history(sim.grains).release();
   s.neighbour_builds = sim.list.builds();
   s.budget = sim.budget;
   s.last_tally = sim.last_tally;
@@ -295,7 +295,7 @@ void write_checkpoint(const std::string& path, const Simulation& sim, const std:
   if (sim.ahead()) throw std::logic_error("write_checkpoint: the simulation is between a drift_next step and the next");
   // Only the history is gathered into a table (56 B per contact); the grains
   // are written from the simulation itself, not from a copy.
-  std::vector<ContactRecord> contacts = sim.list.extract_history(sim.grains).records();
+  std::vector<ContactRecord> contacts = sim.list.extract_history(sim.grains).release();
   std::string scene = scene_toml;
   Box box = sim.box;
   std::int64_t step = sim.step, builds = sim.list.builds(), rows = contact_log_rows;
