@@ -12,7 +12,8 @@ namespace plugflow {
 namespace {
 // Throughput of the force loop on a dense chute, per thread, measured on the
 // 2-core reference machine with bench/ (grain-steps per second).
-constexpr double kGrainStepsPerSecondPerThread = 4.0e6;
+// bench/README.md: 1.4e7 to 1.9e7 on the A = 0 chute with one thread, 1.2e7 at A = 0.8.
+constexpr double kGrainStepsPerSecondPerThread = 1.2e7;
 // A dense packing lists about 9 neighbours per grain within 1 + skin
 // (g(r) peaks at contact); the cohesive reach adds a few.
 constexpr double kNeighboursPerGrain = 10.0;
@@ -42,10 +43,12 @@ SceneEstimates estimate(const Scene& s, std::int64_t imported_grains, int thread
   if (s.contact.has_cohesion())
     e.plug_width = s.contact.cohesion_A * (1.0 - std::exp(-1.0)) /
                    (s.contact.cohesion_ell * std::sin(s.angle_deg * std::numbers::pi / 180.0));
-  const double slot_bytes = sizeof(std::uint32_t) + 3 * sizeof(double) + sizeof(std::int64_t) + sizeof(double);
+  // A slot (NeighbourList): partner index, history u, begin step and height, flags.
+  const double slot_bytes = sizeof(std::uint32_t) + 3 * sizeof(double) + sizeof(std::int64_t) + sizeof(double) + 1;
   const double neighbours = kNeighboursPerGrain * (1.0 + 3.0 * s.contact.cohesion_reach());
-  // Store + list slots + CSR offsets + dump-time virial + cell list.
-  e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 8 + 9 * 8 + 8;
+  // Store + list slots (padded) + slot count + the kernel's second velocity
+  // and position buffers + dump-time virial + cell list.
+  e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 4 + 9 * 8 + 9 * 8 + 8;
   e.memory_bytes = e.bytes_per_grain * static_cast<double>(e.grains);
   e.grain_steps = static_cast<double>(e.grains) * static_cast<double>(e.settle_steps + s.steps);
   e.seconds_estimate = e.grain_steps / (kGrainStepsPerSecondPerThread * e.threads);
