@@ -13,7 +13,7 @@ namespace plugflow {
 struct ContactRecord {
   std::int64_t id_a = 0, id_b = 0;
   double ux = 0.0, uy = 0.0, uz = 0.0;  // tangential spring displacement u_ab, d
-  std::int64_t begin_step = -1;         // step at which the contact began
+  std::int64_t begin_step = -1;         // step at which the contact began (-1: not tracked, a run without contact log)
   double begin_height = 0.0;            // height of the contact point when it began, d
 };
 

@@ -176,13 +176,14 @@ class Kernel {
       if (!(changed >> l & 1u)) continue;
       const std::size_t s = s0 + l;
       const auto i = static_cast<std::uint32_t>(i0 + l), j = partner[l];
+      if (engaged[l]) list.flags[s] |= NeighbourList::kEngaged;
+      else list.flags[s] &= static_cast<std::uint8_t>(~NeighbourList::kEngaged);
+      if (!list.track_begins) continue;
       const double height = contact_height(i, j);
       if (engaged[l]) {
         list.begin_step[s] = req_.step;
         list.begin_height[s] = height;
-        list.flags[s] |= NeighbourList::kEngaged;
       } else {
-        list.flags[s] &= static_cast<std::uint8_t>(~NeighbourList::kEngaged);
         if (ended)
           ended->push_back({std::min(g_.id[i], g_.id[j]), std::max(g_.id[i], g_.id[j]), list.begin_step[s],
                             req_.step, list.begin_height[s], height});

@@ -136,8 +136,13 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   ux.assign(slots, 0.0);
   uy.assign(slots, 0.0);
   uz.assign(slots, 0.0);
-  begin_step.assign(slots, -1);
-  begin_height.assign(slots, 0.0);
+  if (track_begins) {
+    begin_step.assign(slots, -1);
+    begin_height.assign(slots, 0.0);
+  } else {
+    std::vector<std::int64_t>().swap(begin_step);
+    std::vector<double>().swap(begin_height);
+  }
   flags.assign(slots, 0);
 #pragma omp parallel if (n > parallel_threshold())
   {
@@ -162,10 +167,12 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
             uy[s] = sign * rec->uy;
             uz[s] = sign * rec->uz;
             if (ux[s] != 0.0 || uy[s] != 0.0 || uz[s] != 0.0) flags[s] |= kHeld;
-            if (speaks && rec->begin_step >= 0) {
-              begin_step[s] = rec->begin_step;
-              begin_height[s] = rec->begin_height;
+            if (speaks) {  // every record is a contact in progress
               flags[s] |= kEngaged;
+              if (track_begins) {
+                begin_step[s] = rec->begin_step;
+                begin_height[s] = rec->begin_height;
+              }
             }
           }
         }
@@ -186,14 +193,14 @@ ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
   for (std::size_t i = 0; i < count.size(); ++i)
     for (std::size_t k = 0; k < count[i]; ++k) {
       const std::size_t s = slot(i, k);
-      held += (flags[s] & kSpeaks) && begin_step[s] >= 0 ? 1 : 0;
+      held += (flags[s] & kSpeaks) && (flags[s] & kEngaged) ? 1 : 0;
     }
   std::vector<ContactRecord> records;
   records.reserve(held);  // exactly: 56 B per contact, no growth slack
   for (std::size_t i = 0; i < count.size(); ++i) {
     for (std::size_t k = 0; k < count[i]; ++k) {
       const std::size_t s = slot(i, k);
-      if (!(flags[s] & kSpeaks) || begin_step[s] < 0) continue;
+      if (!(flags[s] & kSpeaks) || !(flags[s] & kEngaged)) continue;
       const std::uint32_t j = neighbour[s];
       const double sign = grains.id[i] < grains.id[j] ? 1.0 : -1.0;  // to the smaller id's orientation
       ContactRecord r;
@@ -202,8 +209,8 @@ ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
       r.ux = sign * ux[s];
       r.uy = sign * uy[s];
       r.uz = sign * uz[s];
-      r.begin_step = begin_step[s];
-      r.begin_height = begin_height[s];
+      r.begin_step = track_begins ? begin_step[s] : -1;  // -1: in contact since an untracked step
+      r.begin_height = track_begins ? begin_height[s] : 0.0;
       records.push_back(r);
     }
   }

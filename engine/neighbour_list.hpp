@@ -49,13 +49,15 @@ class NeighbourList {
   std::vector<double> ux, uy, uz;          // per slot: history u, oriented from this slot's grain
   std::vector<std::uint8_t> flags;         // per slot: kSpeaks | kEngaged | kPartnerFrozen | kHeld
   static constexpr std::uint8_t kSpeaks = 1;         // the pair's representative
-  static constexpr std::uint8_t kEngaged = 2;        // in contact (on representatives: begin_step >= 0)
+  static constexpr std::uint8_t kEngaged = 2;        // in contact (on representatives)
   static constexpr std::uint8_t kPartnerFrozen = 4;
   static constexpr std::uint8_t kHeld = 8;           // u may be nonzero (touched at the last evaluation)
   // Per slot, on representatives, read and written only when a contact
-  // begins or ends: -1 not in contact.
+  // begins or ends: -1 not in contact. Kept only with track_begins (the
+  // contact log needs them; 16 B per slot otherwise spent for nothing).
   std::vector<std::int64_t> begin_step;
   std::vector<double> begin_height;
+  bool track_begins = true;  // set before build(); Simulation: settings.log_contacts
 
   // reach: largest separation beyond touching at which a pair interacts.
   void build(const GrainStore& grains, const Box& box, double reach, double skin,

@@ -40,6 +40,7 @@ void Simulation::rebuild() {
     const double max_radius = *std::max_element(grains.radius.begin(), grains.radius.end());
     grains.permute(cell_sort_order(grains, box, 2.0 * max_radius + interaction_reach() + settings.skin));
   }
+  list.track_begins = settings.log_contacts;
   list.build(grains, box, interaction_reach(), settings.skin, history);
   grains.x_built = grains.x;
   grains.y_built = grains.y;
@@ -65,6 +66,7 @@ void Simulation::restore_list(const ContactTable& history) {
   grains.y = grains.y_built;
   grains.z = grains.z_built;
   const std::int64_t builds = list.builds();
+  list.track_begins = settings.log_contacts;
   list.build(grains, box, interaction_reach(), settings.skin, history);
   list.set_builds(builds);
   grains.x = std::move(x);
