@@ -5,6 +5,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <sstream>
@@ -509,10 +510,24 @@ LammpsData read_lammps_data(const std::string& path, const std::vector<std::int3
                             double overlap_tolerance) {
   std::ifstream in(path, std::ios::binary);
   if (!in) fail(path, 0, "cannot open file; expected a readable LAMMPS data file");
-  std::ostringstream buffer;
-  buffer << in.rdbuf();
+  // The file read once into a string of its size (a stream buffer and its
+  // copy would hold it twice: 2 x 220 B per grain at the peak).
+  std::string text;
+  std::error_code size_error;
+  const auto size = std::filesystem::file_size(path, size_error);
+  if (!size_error) {
+    text.resize(static_cast<std::size_t>(size));
+    in.read(text.data(), static_cast<std::streamsize>(size));
+    text.resize(static_cast<std::size_t>(in.gcount()));
+  }
+  if (size_error || in.bad()) {  // not a regular file (a pipe, say): read it as a stream
+    in.clear();
+    in.seekg(0);
+    std::ostringstream buffer;
+    buffer << in.rdbuf();
+    text = buffer.str();
+  }
   if (in.bad()) fail(path, 0, "read error; expected a readable LAMMPS data file");
-  const std::string text = buffer.str();
   Reader reader(path, text);
   return reader.read(frozen_types, overlap_tolerance);
 }
