@@ -278,8 +278,9 @@ class Kernel {
       const M speaks = (flags & NeighbourList::kSpeaks) != 0;
       M engaged = touching;
       if (simd8::any(touching | in_reach | held)) {
-        const V rinv = in_list ? simd8::rsqrt(rsq) : V{};  // padding slots: n = 0, not 0 x inf
-        const V r = rsq * rinv;
+        V r, rinv;
+        simd8::sqrt_and_inverse(rsq, r, rinv);
+        rinv = in_list ? rinv : V{};  // padding slots: n = 0, not 0 x inf
         const V nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
         const V overlap = radsum - r;
         max_overlap = touching ? simd8::max(max_overlap, overlap) : max_overlap;

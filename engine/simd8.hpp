@@ -99,6 +99,28 @@ inline V fma(V a, V b, V c) {
 }
 inline double fma(double a, double b, double c) { return std::fma(a, b, c); }
 
+// sqrt(x) and 1 / sqrt(x), each within about half an ulp of the correctly
+// rounded value (as LAMMPS's sqrt and 1 / r, to the last bit in most
+// cases), without the divider: the 14-bit estimate and one Newton step (28
+// bits), then a Markstein correction of x y (the residual x - r^2 is exact
+// in one FMA) and a Newton step for the reciprocal of r, each of which
+// squares the relative error.
+inline void sqrt_and_inverse(V x, V& r, V& inverse) {
+#if defined(__AVX512F__)
+  V y = _mm512_rsqrt14_pd(x);  // 14 bits; one Newton step: 28; the corrections below square the error again
+  y = y * (1.5 - 0.5 * x * y * y);
+#else
+  const V y = rsqrt(x);
+#endif
+  const V r0 = x * y;
+  r = fma(0.5 * y, fma(-r0, r0, x), r0);
+  inverse = fma(y, fma(-r, y, broadcast(1.0)), y);
+}
+inline void sqrt_and_inverse(double x, double& r, double& inverse) {
+  r = std::sqrt(x);
+  inverse = 1.0 / r;
+}
+
 // e^x to about 1 ulp (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2,
 // a degree-13 Taylor polynomial in explicit FMAs, then 2^k from the
 // exponent bits); 0 below -708. Not glibc's exp bit for bit, but the same

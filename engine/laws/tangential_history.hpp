@@ -22,8 +22,9 @@ struct TangentialHistory {
   //   u += vt dt; u -= (u . n) n; ft = -(kt u + m_eff gamma_t vt);
   //   if |ft| > mu |F_N|: u = s (u + m_eff gamma_t vt / kt) - m_eff gamma_t vt / kt
   //   and ft *= s with s = mu |F_N| / |ft| (ft = 0 if u was 0).
-  // The comparison is |ft|^2 > (mu F_N)^2 and s uses simd8::rsqrt, so the
-  // divider is not on the kernel's critical path.
+  // The comparison is |ft|^2 > (mu F_N)^2 and 1 / |ft| comes from
+  // simd8::sqrt_and_inverse, so the divider is not on the kernel's critical
+  // path.
   // kAdvance: false for the evaluation before the first step (the history
   // does not advance); a template argument, as a runtime flag would be a
   // select the vectoriser refuses.
