@@ -40,8 +40,8 @@ constexpr std::size_t kBlockGroups = 64;  // groups per block: the unit of work 
 // The force kernel. Each group of 8 consecutive grains runs as one
 // simd8::V per quantity, one lane per grain; lane l walks the slots of its
 // grain, nearest first (NeighbourList), and for each:
-//  - the geometry, from its own grain i to the partner j (8 gathers of the
-//    partner's position); slots where no lane touches, none is in the
+//  - the geometry, from its own grain i to the partner j (gathers of the 8
+//    partners' positions); slots where no lane touches, none is in the
 //    cohesive reach and none holds history stop here;
 //  - otherwise the normal, cohesive and tangential forces and the history
 //    of the slot, all in the orientation i -> j. The two slots of a pair
@@ -56,10 +56,12 @@ constexpr std::size_t kBlockGroups = 64;  // groups per block: the unit of work 
 // Then, per grain: gravity, the total force and torque, the work of each
 // part over the trapezoid halves that meet at this evaluation (the sum over
 // grains of F_part,i . dx_i equals the sum over pairs of F_part . (dx_i -
-// dx_j)), and the closing half kick into a second velocity buffer (other
-// groups still read the old velocities). No group waits for another: the
-// threads take blocks of groups in any order and each block's arithmetic,
-// and its tally, are the same whoever runs it; tallies add in block order.
+// dx_j)), the closing half kick into a second velocity buffer (other
+// groups still read the old velocities) and, with ForceRequest::drift_next,
+// the next step's opening kick and drift into a second position buffer. No
+// group waits for another: the threads take static halves of the blocks of
+// groups (each core keeps its half in cache), each block's arithmetic and
+// tally are the same whoever runs it, and tallies add in block order.
 // kUniform: every grain has the radius list.uniform_radius() and the mass
 // list.uniform_mass() (the paper's monodisperse grains): constants instead
 // of gathers and of the per-slot effective mass, with the same values.

@@ -1,10 +1,11 @@
 #pragma once
-// The pair force loop: each pair evaluated once, in the orientation of the
-// smaller id, then each mobile grain sums its pairs in neighbour-id order
-// and writes only its own force (see force_loop.cpp), so the result is
-// bitwise independent of the thread count and storage order. One sweep
-// over the grains in store order, so that each block's data is still in
-// cache when its gather and works run.
+// The force kernel: one pass over groups of 8 grains, a vector lane per
+// grain, each grain summing its own pairs in its list's order (nearest
+// first at the build) and writing only its own force, torque and kicked
+// velocities (see force_loop.cpp). Each pair is computed from both sides
+// with exactly opposite arithmetic, so the two grains get exactly opposite
+// forces, and the result is bitwise independent of the thread count and
+// storage order.
 #include <cstdint>
 #include <vector>
 
