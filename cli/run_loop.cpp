@@ -133,6 +133,14 @@ void RunLoop::checkpoint(const std::string& why) {
   log_ << line.str() << "\n" << std::flush;
 }
 
+std::string RunLoop::checkpoint_due(std::int64_t step, double now) const {
+  if (scene_.checkpoint_every > 0 && step % scene_.checkpoint_every == 0)
+    return "every " + std::to_string(scene_.checkpoint_every) + " steps";
+  const double cadence = 60.0 * scene_.checkpoint_minutes;
+  if (cadence > 0 && now - wall_last_checkpoint_ >= cadence) return "wall-time cadence";
+  return {};
+}
+
 bool RunLoop::progress_due(double now) const {
   return now - wall_last_progress_ >= (isatty(STDERR_FILENO) ? 1.0 : 10.0);
 }
@@ -171,7 +179,6 @@ RunOutcome RunLoop::run() {
   }
   // A resume at the step where the run stopped as steady stops again.
   bool stop = steady_enough();
-  const double checkpoint_seconds = 60.0 * scene_.checkpoint_minutes;
   while (!stop && (end_step() < 0 || sim_.step < end_step())) {
     const int sig = signals::stop_requested();
     if (sig && !sim_.ahead()) {
@@ -194,9 +201,7 @@ RunOutcome RunLoop::run() {
     // end of a plain step (at most one step later).
     const double now = wall_seconds();
     const bool looked_at = last || thermo || dump || sig != 0 || signals::checkpoint_requested() ||
-                           (scene_.checkpoint_every > 0 && next % scene_.checkpoint_every == 0) ||
-                           (checkpoint_seconds > 0 && now - wall_last_checkpoint_ >= checkpoint_seconds) ||
-                           progress_due(now);
+                           !checkpoint_due(next, now).empty() || progress_due(now);
     sim_.advance(thermo || dump, dump ? &virial : nullptr, !looked_at);
     if (sim_.ahead()) continue;  // nothing below may look at this state
     if (thermo) drain_contacts();
@@ -209,8 +214,7 @@ RunOutcome RunLoop::run() {
           << scene_.angle_deg << " degrees; " << scene_.steps << " flow steps follow";
       say(msg.str());
     }
-    if (scene_.checkpoint_every > 0 && sim_.step % scene_.checkpoint_every == 0) checkpoint("every " + std::to_string(scene_.checkpoint_every) + " steps");
-    else if (checkpoint_seconds > 0 && wall_seconds() - wall_last_checkpoint_ >= checkpoint_seconds) checkpoint("wall-time cadence");
+    if (const std::string why = checkpoint_due(sim_.step, wall_seconds()); !why.empty()) checkpoint(why);
     if (signals::take_checkpoint_request()) {
       checkpoint("SIGUSR1");
       say("checkpoint written on SIGUSR1 at step " + std::to_string(sim_.step) + "; the run goes on");

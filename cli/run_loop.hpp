@@ -42,6 +42,9 @@ class RunLoop {
   void checkpoint(const std::string& why);
   void progress(bool final);
   bool progress_due(double now) const;  // a progress line is due at wall time now
+  // Why a checkpoint is due after `step` at wall time now ("every N steps",
+  // "wall-time cadence"), or "" if none is.
+  std::string checkpoint_due(std::int64_t step, double now) const;
   void say(const std::string& line);
   std::int64_t end_step() const;
 

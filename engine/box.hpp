@@ -17,7 +17,9 @@ struct Box {
   // build, moved less than the skin since): one compare, no rounding call.
   // Also antisymmetric bitwise; equal to image() except at |d| = length/2
   // exactly, where either image is the nearest.
-  static double image_near(double d, double length) {
+  // On doubles or on simd8::V (eight lanes, the force kernel).
+  template <class T>
+  static T image_near(T d, double length) {
     const double half = 0.5 * length;
     return d > half ? d - length : (d < -half ? d + length : d);
   }

@@ -136,15 +136,14 @@ class Kernel {
     if (valid == simd8::kLanes) return simd8::store(p + i0, v);
     for (std::size_t l = 0; l < valid; ++l) p[i0 + l] = v[l];
   }
-  // 1/m, 1/I and the half kicks per force and torque (moment_of_inertia()
-  // and half_kick_per_*() of integrator.hpp), lane by lane; for one kind of
-  // grain computed once (the same values).
+  // 1/m, 1/I and the half kicks per force and torque, lane by lane; for one
+  // kind of grain computed once (the same values).
   struct Inertia {
     V inv_m, inv_i, kick_m, kick_i;
     Inertia() = default;
     Inertia(V mass, V radius, double dt)
-        : inv_m(1.0 / mass), inv_i(1.0 / (kInertiaFactor * mass * radius * radius)), kick_m(0.5 * dt / mass),
-          kick_i(0.5 * dt / kInertiaFactor / (radius * radius * mass)) {}
+        : inv_m(1.0 / mass), inv_i(1.0 / moment_of_inertia(mass, radius)), kick_m(half_kick_per_force(dt, mass)),
+          kick_i(half_kick_per_torque(dt, mass, radius)) {}
   };
 
   static void put3(std::vector<double>& x, std::vector<double>& y, std::vector<double>& z, std::size_t i0,
@@ -152,10 +151,6 @@ class Kernel {
     put(x.data(), i0, valid, a);
     put(y.data(), i0, valid, b);
     put(z.data(), i0, valid, c);
-  }
-  V image_near(V d, double length) const {
-    const double half = 0.5 * length;
-    return d > half ? d - length : (d < -half ? d + length : d);
   }
 
   // Where a contact begins or ends: on the line of centres, from the centre
@@ -262,8 +257,8 @@ class Kernel {
       const std::size_t s0 = base + k * simd8::kLanes;
       const M in_list = real > static_cast<std::int64_t>(k);
       const simd8::I j = simd8::load(pj + s0);
-      const V dx = image_near(xi - simd8::gather(px, j), box_.lx);
-      const V dy = image_near(yi - simd8::gather(py, j), box_.ly);
+      const V dx = Box::image_near(xi - simd8::gather(px, j), box_.lx);
+      const V dy = Box::image_near(yi - simd8::gather(py, j), box_.ly);
       const V dz = zi - simd8::gather(pz, j);
       const V rj = kUniform ? ri : simd8::gather(prad, j);
       const V rsq = dx * dx + dy * dy + dz * dz;
@@ -351,7 +346,7 @@ class Kernel {
           const M counted = touching & speaks;
           contacts -= counted;  // true is -1
           e_spring += counted ? normal.energy(overlap) : V{};
-          e_tangential += counted ? 0.5 * tangential.kt * (u0 * u0 + u1 * u1 + u2 * u2) : V{};
+          e_tangential += counted ? tangential.energy(u0, u1, u2) : V{};
         }
         if constexpr (kVirial) {
           // Each grain holds half of r_ij (x) F_ij.

@@ -7,12 +7,16 @@
 namespace plugflow {
 
 inline constexpr double kInertiaFactor = 0.4;  // solid sphere: I = 0.4 m R^2
-inline double moment_of_inertia(double mass, double radius) { return kInertiaFactor * mass * radius * radius; }
+// On doubles or on simd8::V (the force kernel's lanes).
+template <class T>
+T moment_of_inertia(T mass, T radius) { return kInertiaFactor * mass * radius * radius; }
 // A half kick's change of v per unit force and of w per unit torque. Both
 // the opening kick (kick_and_drift) and the closing one (the force loop) use
 // these, so that the two halves are the same arithmetic.
-inline double half_kick_per_force(double dt, double mass) { return 0.5 * dt / mass; }
-inline double half_kick_per_torque(double dt, double mass, double radius) {
+template <class T>
+T half_kick_per_force(double dt, T mass) { return 0.5 * dt / mass; }
+template <class T>
+T half_kick_per_torque(double dt, T mass, T radius) {
   return 0.5 * dt / kInertiaFactor / (radius * radius * mass);
 }
 
@@ -20,11 +24,9 @@ inline double half_kick_per_torque(double dt, double mass, double radius) {
 // true if some grain is now more than skin / 2 from where it was at the last
 // neighbour-list build: the list must be rebuilt (checked in the same pass).
 // The closing half kick is taken by the force loop (ForceRequest::kick).
-// The opening half kick and the drift of every mobile grain; true if one
-// has moved more than skin / 2 from its position at the last list build.
-// Written with explicit FMAs: the force kernel takes the same kick and
-// drift for the next step in its own pass (ForceRequest::drift_next) and the
-// two must agree bit for bit.
+// Written with explicit FMAs: the force kernel takes the same kick and drift
+// for the next step in its own pass (ForceRequest::drift_next) and the two
+// must agree bit for bit.
 bool kick_and_drift(GrainStore& grains, double dt, double skin);
 // The rebuild criterion |x - x_built|^2 > (skin / 2)^2, on doubles or simd8::V.
 template <class T>

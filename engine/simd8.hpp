@@ -2,9 +2,11 @@
 // Eight doubles as one value (GCC vector extensions), for the force kernel:
 // one lane per grain of a group of 8 consecutive store indices. Arithmetic
 // is written with the ordinary operators; the few things the extensions do
-// not have (gather, sqrt, any-lane tests) are here, as AVX-512 intrinsics
-// where the target has them and as lane loops everywhere else (the same
-// results: IEEE sqrt and plain loads either way).
+// not have (gather, reciprocal square roots, exp, FMA, any-lane tests) are
+// here, as AVX-512 intrinsics where the target has them and as lane loops
+// everywhere else. Loads, gathers and masks give the same results either
+// way; the square roots do not (an estimate and Newton steps against an
+// exact 1 / sqrt: see rsqrt()), so a portable build differs in the last bits.
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -60,15 +62,6 @@ inline V gather(const double* base, I index) {
 #endif
 }
 
-inline V sqrt(V x) {
-#if defined(__AVX512F__)
-  return _mm512_sqrt_pd(x);
-#else
-  for (int l = 0; l < kLanes; ++l) x[l] = std::sqrt(x[l]);
-  return x;
-#endif
-}
-
 // 1 / sqrt(x) to about 1 ulp, without the divider: with AVX-512, the
 // 14-bit estimate and two Newton steps (error ~ 2^-56 plus round-off: a
 // few ulp, not correctly rounded, but the same bits for the same x, so the
@@ -116,10 +109,6 @@ inline void sqrt_and_inverse(V x, V& r, V& inverse) {
   r = fma(0.5 * y, fma(-r0, r0, x), r0);
   inverse = fma(y, fma(-r, y, broadcast(1.0)), y);
 }
-inline void sqrt_and_inverse(double x, double& r, double& inverse) {
-  r = std::sqrt(x);
-  inverse = 1.0 / r;
-}
 
 // e^x to about 1 ulp (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2,
 // a degree-13 Taylor polynomial in explicit FMAs, then 2^k from the
@@ -166,7 +155,6 @@ inline double sum(V v) {  // lane order, for the per-group tallies
 // The same helpers on plain doubles, so that a contact law written once
 // runs on either (engine/laws).
 inline double select(bool m, double a, double b) { return m ? a : b; }
-inline double sqrt(double x) { return std::sqrt(x); }
 inline double rsqrt(double x) { return 1.0 / std::sqrt(x); }
 inline double abs(double x) { return std::fabs(x); }
 

@@ -145,8 +145,13 @@ void Simulation::check_energy(const Observables& row) {
   throw NumericalFailure(row.step, why.str());
 }
 
+void Simulation::require_between_steps(const char* reader) const {
+  if (ahead_)
+    throw std::logic_error(std::string(reader) + " called between a drift_next step and the next advance()");
+}
+
 Observables Simulation::observe() const {
-  if (ahead_) throw std::logic_error("Simulation::observe() called between a drift_next step and the next advance()");
+  require_between_steps("Simulation::observe()");
   Observables o;
   o.step = step;
   o.time = time();

@@ -91,6 +91,9 @@ class Simulation {
   void advance(bool measure = false, std::vector<double>* virial = nullptr, bool drift_next = false);
   // True between an advance(..., drift_next = true) and the next advance().
   bool ahead() const { return ahead_; }
+  // Throws std::logic_error naming `reader` if the state is ahead: for
+  // everything that reads the state between steps.
+  void require_between_steps(const char* reader) const;
 
   double time() const { return static_cast<double>(step) * settings.dt; }
   double current_angle_deg() const { return step >= settings.tilt_step ? settings.angle_deg : 0.0; }

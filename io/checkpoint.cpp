@@ -194,7 +194,7 @@ void sync_directory(const fs::path& dir) {
 
 CheckpointState capture_checkpoint(const Simulation& sim, const std::string& scene_toml,
                                    std::int64_t contact_log_rows) {
-  if (sim.ahead()) throw std::logic_error("capture_checkpoint: the simulation is between a drift_next step and the next");
+  sim.require_between_steps("capture_checkpoint()");
   CheckpointState s;
   s.scene_toml = scene_toml;
   s.box = sim.box;
@@ -292,7 +292,7 @@ void write_checkpoint(const std::string& path, const CheckpointState& state) {
 
 void write_checkpoint(const std::string& path, const Simulation& sim, const std::string& scene_toml,
                       std::int64_t contact_log_rows) {
-  if (sim.ahead()) throw std::logic_error("write_checkpoint: the simulation is between a drift_next step and the next");
+  sim.require_between_steps("write_checkpoint()");
   // Only the history is gathered into a table (56 B per contact); the grains
   // are written from the simulation itself, not from a copy.
   std::vector<ContactRecord> contacts = sim.list.extract_history(sim.grains).release();

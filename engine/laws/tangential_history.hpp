@@ -66,7 +66,8 @@ struct TangentialHistory {
     ft2 = select(slide, select(stuck_at_zero, zero, ft2 * scale), ft2);
   }
 
-  double energy(const double u[3]) const { return 0.5 * kt * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]); }
+  template <class T>
+  T energy(T u0, T u1, T u2) const { return 0.5 * kt * (u0 * u0 + u1 * u1 + u2 * u2); }
 };
 
 }  // namespace plugflow::laws
