@@ -494,7 +494,7 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
             .run();
       },
       p.has_cohesion(), p.has_tangential_damping(), request.measure, request.virial != nullptr,
-      list.uniform_radius() > 0.0 && list.uniform_mass() > 0.0, request.advance_history);
+      list.one_kind(), request.advance_history);
 }
 
 }  // namespace plugflow

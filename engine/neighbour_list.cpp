@@ -79,9 +79,10 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   CellGrid grid;
   grid.build(grains, box, 2.0 * max_radius + reach + skin);
 
-  // The neighbours of grain i within reach + skin, nearest first (ties by id).
+  // The neighbours of grain i within reach + skin; with nearest_first, in
+  // that order (ties by id), else in cell order (enough to count them).
   using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
-  auto candidates = [&](std::size_t i, std::vector<Candidate>& out) {
+  auto candidates = [&](std::size_t i, std::vector<Candidate>& out, bool nearest_first) {
     out.clear();
     const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i];
     const int c = grid.cell_of(xi, yi, zi);
@@ -100,6 +101,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
         if (rsq < range * range) out.push_back({rsq, j});
       }
     }
+    if (!nearest_first) return;
     std::sort(out.begin(), out.end(), [&](const Candidate& a, const Candidate& b) {
       return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
     });
@@ -113,7 +115,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
 #pragma omp for schedule(dynamic, 256)
     for (std::size_t i = 0; i < n; ++i) {
       if (grains.frozen[i]) continue;
-      candidates(i, found);
+      candidates(i, found, false);
       count[i] = static_cast<std::uint32_t>(found.size());
     }
   }
@@ -130,7 +132,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
   const auto [lightest, heaviest] = std::minmax_element(grains.mass.begin(), grains.mass.end());
   uniform_mass_ = n > 0 && *lightest == *heaviest ? *lightest : 0.0;
-  const bool one_kind = uniform_radius_ > 0.0 && uniform_mass_ > 0.0;  // the kernel computes meff then
+  const bool one_kind = this->one_kind();  // the kernel computes meff then
   if (one_kind) std::vector<double>().swap(meff);
   else meff.assign(slots, 0.0);
   ux.assign(slots, 0.0);
@@ -151,7 +153,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
     for (std::size_t G = 0; G < group_count; ++G) {
       for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
         if (grains.frozen[i]) continue;
-        candidates(i, found);
+        candidates(i, found, true);
         for (std::size_t k = 0; k < found.size(); ++k) {
           const std::size_t s = slot(i, k);
           const std::uint32_t j = found[k].second;

@@ -78,6 +78,9 @@ class NeighbourList {
   double uniform_radius() const { return uniform_radius_; }
   // The mass every grain has, or 0 if they differ (at the last build).
   double uniform_mass() const { return uniform_mass_; }
+  // One kind of grain (one radius and one mass): the kernel then has meff,
+  // 1/m and 1/I as constants and the list keeps no per-slot meff.
+  bool one_kind() const { return uniform_radius_ > 0.0 && uniform_mass_ > 0.0; }
   double min_radius() const { return min_radius_; }
 
  private:
