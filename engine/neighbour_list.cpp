@@ -13,6 +13,30 @@ int clamp_index(double t, int n) {
   return std::clamp(k, 0, n - 1);
 }
 constexpr int kMaxCells = 1 << 24;
+
+// Calls f(j, r_ij^2) for every grain j != i closer than R_i + R_j + extra
+// (periodic images in x and y), in cell order.
+template <class F>
+void for_each_near(const CellGrid& grid, const GrainStore& grains, const Box& box, std::size_t i, double extra,
+                   F&& f) {
+  const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i];
+  const int c = grid.cell_of(xi, yi, zi);
+  const int cx = c % grid.nx, cy = (c / grid.nx) % grid.ny, cz = c / (grid.nx * grid.ny);
+  int cells[27];
+  const int ncells = grid.neighbour_cells(cx, cy, cz, cells);
+  for (int k = 0; k < ncells; ++k) {
+    for (std::uint32_t s = grid.cell_start[cells[k]]; s < grid.cell_start[cells[k] + 1]; ++s) {
+      const std::uint32_t j = grid.grain_of_slot[s];
+      if (j == i) continue;
+      const double dx = box.image_x(xi - grains.x[j]);
+      const double dy = box.image_y(yi - grains.y[j]);
+      const double dz = zi - grains.z[j];
+      const double range = grains.radius[i] + grains.radius[j] + extra;
+      const double rsq = dx * dx + dy * dy + dz * dz;
+      if (rsq < range * range) f(j, rsq);
+    }
+  }
+}
 }  // namespace
 
 void CellGrid::build(const GrainStore& grains, const Box& box, double min_cell_size) {
@@ -84,23 +108,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
   auto candidates = [&](std::size_t i, std::vector<Candidate>& out, bool nearest_first) {
     out.clear();
-    const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i];
-    const int c = grid.cell_of(xi, yi, zi);
-    const int cx = c % grid.nx, cy = (c / grid.nx) % grid.ny, cz = c / (grid.nx * grid.ny);
-    int cells[27];
-    const int ncells = grid.neighbour_cells(cx, cy, cz, cells);
-    for (int k = 0; k < ncells; ++k) {
-      for (std::uint32_t s = grid.cell_start[cells[k]]; s < grid.cell_start[cells[k] + 1]; ++s) {
-        const std::uint32_t j = grid.grain_of_slot[s];
-        if (j == i) continue;
-        const double dx = box.image_x(xi - grains.x[j]);
-        const double dy = box.image_y(yi - grains.y[j]);
-        const double dz = zi - grains.z[j];
-        const double range = grains.radius[i] + grains.radius[j] + reach + skin;
-        const double rsq = dx * dx + dy * dy + dz * dz;
-        if (rsq < range * range) out.push_back({rsq, j});
-      }
-    }
+    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) { out.push_back({rsq, j}); });
     if (!nearest_first) return;
     std::sort(out.begin(), out.end(), [&](const Candidate& a, const Candidate& b) {
       return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
@@ -233,6 +241,32 @@ std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& bo
   std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
     return key[a] != key[b] ? key[a] < key[b] : grains.id[a] < grains.id[b];
   });
+  return order;
+}
+
+std::vector<std::size_t> lane_balance_order(const GrainStore& grains, const Box& box, double reach, double skin) {
+  const std::size_t n = grains.size();
+  const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
+  CellGrid grid;
+  grid.build(grains, box, 2.0 * max_radius + reach + skin);
+  // Per grain: touching neighbours, then neighbours in the list.
+  std::vector<std::uint64_t> key(n, 0);
+#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
+  for (std::size_t i = 0; i < n; ++i) {
+    if (grains.frozen[i]) continue;
+    std::uint64_t touching = 0, listed = 0;
+    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) {
+      const double radsum = grains.radius[i] + grains.radius[j];
+      touching += rsq < radsum * radsum ? 1 : 0;
+      ++listed;
+    });
+    key[i] = touching << 32 | listed;
+  }
+  std::vector<std::size_t> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  for (std::size_t w = 0; w < n; w += kBalanceWindow)
+    std::stable_sort(order.begin() + w, order.begin() + std::min(n, w + kBalanceWindow),
+                     [&](std::size_t a, std::size_t b) { return key[a] > key[b]; });
   return order;
 }
 

@@ -93,4 +93,14 @@ class NeighbourList {
 // Order that groups frozen grains first, then mobile grains by cell, ties by id.
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size);
 
+// Lane balance: the kernel runs a group of 8 grains as deep as its grain
+// with the most slots, and its full contact arithmetic as far as its grain
+// whose touching slots reach furthest. This order sorts each window of
+// kBalanceWindow consecutive store indices (frozen grains, then mobile ones,
+// by cell: cell_sort_order) by touching neighbours, then listed ones, most
+// first (ties keep their order), so that the grains of a group are alike.
+// The window keeps a group's grains in one region of the box.
+inline constexpr std::size_t kBalanceWindow = 256;
+std::vector<std::size_t> lane_balance_order(const GrainStore& grains, const Box& box, double reach, double skin);
+
 }  // namespace plugflow

@@ -36,9 +36,12 @@ void Simulation::rebuild() {
     grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
     grains.image_y[i] += Box::wrap(grains.y[i], box.ly);
   }
-  if (settings.sort_every_builds > 0 && list.builds() % settings.sort_every_builds == 0) {
-    const double max_radius = *std::max_element(grains.radius.begin(), grains.radius.end());
-    grains.permute(cell_sort_order(grains, box, 2.0 * max_radius + interaction_reach() + settings.skin));
+  if (settings.sort_every_builds > 0) {
+    if (list.builds() % settings.sort_every_builds == 0) {
+      const double max_radius = *std::max_element(grains.radius.begin(), grains.radius.end());
+      grains.permute(cell_sort_order(grains, box, 2.0 * max_radius + interaction_reach() + settings.skin));
+    }
+    grains.permute(lane_balance_order(grains, box, interaction_reach(), settings.skin));
   }
   list.track_begins = settings.log_contacts;
   list.build(grains, box, interaction_reach(), settings.skin, history);

@@ -154,3 +154,41 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   CHECK(carried == list.slot_count());
   CHECK(rebuilt.slot_count() == list.slot_count());
 }
+
+TEST_CASE("lane balance: a permutation within windows, most touching neighbours first, shallower groups") {
+  // A dense random packing (overlapping grains): touching counts vary a lot.
+  const Box box{12.0, 12.0};
+  GrainStore g = random_grains(3000, box, 12.0, 4);
+  const double reach = 0.0, skin = 0.1;
+  g.permute(cell_sort_order(g, box, 2.0 * 0.6 + reach + skin));
+  auto touching = [&](std::size_t i) {
+    std::size_t t = 0;
+    for (std::size_t j = 0; j < g.size(); ++j) {
+      if (j == i || g.frozen[i]) continue;
+      const double radsum = g.radius[i] + g.radius[j];
+      t += distance_sq(g, box, i, j) < radsum * radsum ? 1 : 0;
+    }
+    return t;
+  };
+  // The depth of the contact arithmetic: per group, its largest touching count.
+  auto contact_depth = [&]() {
+    std::vector<std::size_t> t(g.size());
+    for (std::size_t i = 0; i < g.size(); ++i) t[i] = touching(i);
+    std::size_t depth = 0;
+    for (std::size_t G = 0; G * kGroupSize < g.size(); ++G)
+      depth += *std::max_element(t.begin() + G * kGroupSize, t.begin() + std::min(g.size(), (G + 1) * kGroupSize));
+    return std::make_pair(depth, t);
+  };
+  const auto [before, unused] = contact_depth();
+  const std::vector<std::size_t> order = lane_balance_order(g, box, reach, skin);
+  std::vector<std::size_t> sorted = order;
+  std::sort(sorted.begin(), sorted.end());
+  for (std::size_t k = 0; k < sorted.size(); ++k) REQUIRE(sorted[k] == k);
+  for (std::size_t k = 0; k < order.size(); ++k) CHECK(order[k] / kBalanceWindow == k / kBalanceWindow);
+  g.permute(order);
+  const auto [after, t] = contact_depth();
+  for (std::size_t k = 1; k < g.size(); ++k)
+    if (k % kBalanceWindow != 0) CHECK(t[k - 1] >= t[k]);
+  MESSAGE("summed group contact depth: " << before << " before, " << after << " after");
+  CHECK(after < 0.9 * before);
+}
