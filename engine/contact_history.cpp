@@ -9,6 +9,10 @@ namespace {
 bool key_less(const ContactRecord& l, const ContactRecord& r) {
   return std::tie(l.id_a, l.id_b) < std::tie(r.id_a, r.id_b);
 }
+struct IdALess {
+  bool operator()(const ContactRecord& r, std::int64_t id) const { return r.id_a < id; }
+  bool operator()(std::int64_t id, const ContactRecord& r) const { return id < r.id_a; }
+};
 }  // namespace
 
 ContactTable::ContactTable(std::vector<ContactRecord> records) : records_(std::move(records)) {
@@ -22,6 +26,11 @@ const ContactRecord* ContactTable::find(std::int64_t id_a, std::int64_t id_b) co
   auto it = std::lower_bound(records_.begin(), records_.end(), probe, key_less);
   if (it == records_.end() || it->id_a != id_a || it->id_b != id_b) return nullptr;
   return &*it;
+}
+
+std::pair<std::size_t, std::size_t> ContactTable::range_of(std::int64_t id_a) const {
+  const auto [lo, hi] = std::equal_range(records_.begin(), records_.end(), id_a, IdALess{});
+  return {static_cast<std::size_t>(lo - records_.begin()), static_cast<std::size_t>(hi - records_.begin())};
 }
 
 }  // namespace plugflow

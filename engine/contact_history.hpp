@@ -22,6 +22,9 @@ class ContactTable {
   // Records must be unique per (id_a, id_b); sorts them for lookup.
   explicit ContactTable(std::vector<ContactRecord> records = {});
   const ContactRecord* find(std::int64_t id_a, std::int64_t id_b) const;
+  // The records [first, last) whose smaller id is id_a (they are adjacent),
+  // for many lookups of one grain's contacts.
+  std::pair<std::size_t, std::size_t> range_of(std::int64_t id_a) const;
   const std::vector<ContactRecord>& records() const { return records_; }
   // The sorted records, moved out (no copy of a table that is about to go).
   std::vector<ContactRecord> release() && { return std::move(records_); }

@@ -80,6 +80,7 @@ int CellGrid::cell_of(double x, double y, double z) const {
 }
 
 int CellGrid::neighbour_cells(int cx, int cy, int cz, int out[27]) const {
+  const bool distinct = nx >= 3 && ny >= 3;  // else the periodic wrap can visit a cell twice (z does not wrap)
   int count = 0;
   for (int dz = -1; dz <= 1; ++dz) {
     const int z = cz + dz;
@@ -89,7 +90,7 @@ int CellGrid::neighbour_cells(int cx, int cy, int cz, int out[27]) const {
       for (int dx = -1; dx <= 1; ++dx) {
         const int x = (cx + dx + nx) % nx;
         const int c = (z * ny + y) * nx + x;
-        if (std::find(out, out + count, c) == out + count) out[count++] = c;
+        if (distinct || std::find(out, out + count, c) == out + count) out[count++] = c;
       }
     }
   }
@@ -154,6 +155,21 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
     std::vector<double>().swap(begin_height);
   }
   flags.assign(slots, 0);
+  // Each grain's records as the smaller id: a lookup is then a scan of a few.
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> records_of(n);
+  const std::vector<ContactRecord>& records = history.records();
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto [first, last] = history.range_of(grains.id[i]);
+    records_of[i] = {static_cast<std::uint32_t>(first), static_cast<std::uint32_t>(last)};
+  }
+  auto record_of = [&](std::size_t i, std::size_t j) -> const ContactRecord* {
+    const std::size_t a = grains.id[i] < grains.id[j] ? i : j;
+    const std::int64_t id_b = grains.id[a == i ? j : i];
+    for (std::uint32_t r = records_of[a].first; r < records_of[a].second; ++r)
+      if (records[r].id_b == id_b) return &records[r];
+    return nullptr;
+  };
 #pragma omp parallel if (n > parallel_threshold())
   {
     std::vector<Candidate> found;
@@ -171,7 +187,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
           const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
           const bool speaks = grains.frozen[j] || id_i < id_j;
           flags[s] = (speaks ? kSpeaks : 0) | (grains.frozen[j] ? kPartnerFrozen : 0);
-          if (const ContactRecord* rec = history.find(std::min(id_i, id_j), std::max(id_i, id_j))) {
+          if (const ContactRecord* rec = record_of(i, j)) {
             const double sign = id_i < id_j ? 1.0 : -1.0;  // the record is oriented from the smaller id
             ux[s] = sign * rec->ux;
             uy[s] = sign * rec->uy;
