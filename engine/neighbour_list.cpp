@@ -99,35 +99,75 @@ int CellGrid::neighbour_cells(int cx, int cy, int cz, int out[27]) const {
 
 void NeighbourList::build(const GrainStore& grains, const Box& box, double reach, double skin,
                           const ContactTable& history) {
+  CellGrid grid;
+  grid.build(grains, box, cell_size(grains, reach, skin));
+  count_neighbours(grains, box, grid, reach + skin, nullptr);
+  lay_out_and_fill(grains, box, grid, reach, skin, history);
+}
+
+void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
+                                   const ContactTable& history) {
+  const std::size_t n = grains.size();
+  CellGrid grid;
+  grid.build(grains, box, cell_size(grains, reach, skin));
+  std::vector<std::uint32_t> touching;
+  count_neighbours(grains, box, grid, reach + skin, &touching);
+  std::vector<std::size_t> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  for (std::size_t w = 0; w < n; w += kBalanceWindow)
+    std::stable_sort(order.begin() + w, order.begin() + std::min(n, w + kBalanceWindow),
+                     [&](std::size_t a, std::size_t b) {
+                       return touching[a] != touching[b] ? touching[a] > touching[b] : count[a] > count[b];
+                     });
+  grains.permute(order);
+  std::vector<std::uint32_t> counted(n);
+  for (std::size_t k = 0; k < n; ++k) counted[k] = count[order[k]];
+  count.swap(counted);
+  grid.build(grains, box, cell_size(grains, reach, skin));
+  lay_out_and_fill(grains, box, grid, reach, skin, history);
+}
+
+double NeighbourList::cell_size(const GrainStore& grains, double reach, double skin) {
+  const double max_radius = grains.size() ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
+  return 2.0 * max_radius + reach + skin;
+}
+
+void NeighbourList::count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double extra,
+                                     std::vector<std::uint32_t>* touching) {
+  const std::size_t n = grains.size();
+  count.assign(n, 0);
+  if (touching) touching->assign(n, 0);
+#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
+  for (std::size_t i = 0; i < n; ++i) {
+    if (grains.frozen[i]) continue;
+    std::uint32_t listed = 0, touch = 0;
+    for_each_near(grid, grains, box, i, extra, [&](std::uint32_t j, double rsq) {
+      const double radsum = grains.radius[i] + grains.radius[j];
+      touch += rsq < radsum * radsum ? 1 : 0;
+      ++listed;
+    });
+    count[i] = listed;
+    if (touching) (*touching)[i] = touch;
+  }
+}
+
+void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach,
+                                     double skin, const ContactTable& history) {
   const std::size_t n = grains.size();
   const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
-  CellGrid grid;
-  grid.build(grains, box, 2.0 * max_radius + reach + skin);
 
   // The neighbours of grain i within reach + skin; with nearest_first, in
   // that order (ties by id), else in cell order (enough to count them).
   using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
-  auto candidates = [&](std::size_t i, std::vector<Candidate>& out, bool nearest_first) {
+  auto candidates = [&](std::size_t i, std::vector<Candidate>& out) {
     out.clear();
     for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) { out.push_back({rsq, j}); });
-    if (!nearest_first) return;
     std::sort(out.begin(), out.end(), [&](const Candidate& a, const Candidate& b) {
       return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
     });
   };
 
-  // Count, then lay out the groups, then fill them.
-  count.assign(n, 0);
-#pragma omp parallel if (n > parallel_threshold())
-  {
-    std::vector<Candidate> found;
-#pragma omp for schedule(dynamic, 256)
-    for (std::size_t i = 0; i < n; ++i) {
-      if (grains.frozen[i]) continue;
-      candidates(i, found, false);
-      count[i] = static_cast<std::uint32_t>(found.size());
-    }
-  }
+  // The counts are in; lay out the groups, then fill them.
   const std::size_t group_count = (n + kGroupSize - 1) / kGroupSize;
   group_offset.assign(group_count + 1, 0);
   for (std::size_t G = 0; G < group_count; ++G) {
@@ -177,7 +217,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
     for (std::size_t G = 0; G < group_count; ++G) {
       for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
         if (grains.frozen[i]) continue;
-        candidates(i, found, true);
+        candidates(i, found);
         for (std::size_t k = 0; k < found.size(); ++k) {
           const std::size_t s = slot(i, k);
           const std::uint32_t j = found[k].second;
@@ -257,32 +297,6 @@ std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& bo
   std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
     return key[a] != key[b] ? key[a] < key[b] : grains.id[a] < grains.id[b];
   });
-  return order;
-}
-
-std::vector<std::size_t> lane_balance_order(const GrainStore& grains, const Box& box, double reach, double skin) {
-  const std::size_t n = grains.size();
-  const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
-  CellGrid grid;
-  grid.build(grains, box, 2.0 * max_radius + reach + skin);
-  // Per grain: touching neighbours, then neighbours in the list.
-  std::vector<std::uint64_t> key(n, 0);
-#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    if (grains.frozen[i]) continue;
-    std::uint64_t touching = 0, listed = 0;
-    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) {
-      const double radsum = grains.radius[i] + grains.radius[j];
-      touching += rsq < radsum * radsum ? 1 : 0;
-      ++listed;
-    });
-    key[i] = touching << 32 | listed;
-  }
-  std::vector<std::size_t> order(n);
-  std::iota(order.begin(), order.end(), 0);
-  for (std::size_t w = 0; w < n; w += kBalanceWindow)
-    std::stable_sort(order.begin() + w, order.begin() + std::min(n, w + kBalanceWindow),
-                     [&](std::size_t a, std::size_t b) { return key[a] > key[b]; });
   return order;
 }
 

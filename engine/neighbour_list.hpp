@@ -62,6 +62,16 @@ class NeighbourList {
   // reach: largest separation beyond touching at which a pair interacts.
   void build(const GrainStore& grains, const Box& box, double reach, double skin,
              const ContactTable& history);
+  // The same, after putting the grains in lane-balance order: the kernel
+  // runs a group of 8 grains as deep as its grain with the most slots, and
+  // its full contact arithmetic as far as its grain whose touching slots
+  // reach furthest, so each window of kBalanceWindow consecutive store
+  // indices (a patch of cells after cell_sort_order) is sorted by touching
+  // neighbours, then listed ones, most first (ties keep their order;
+  // GrainStore::permute). One neighbour search serves both.
+  void build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
+                      const ContactTable& history);
+  static constexpr std::size_t kBalanceWindow = 256;
   // The contacts currently held, once per pair, u oriented from the smaller id.
   ContactTable extract_history(const GrainStore& grains) const;
 
@@ -84,6 +94,13 @@ class NeighbourList {
   double min_radius() const { return min_radius_; }
 
  private:
+  static double cell_size(const GrainStore& grains, double reach, double skin);
+  // count (and, if asked, the touching neighbours) per grain.
+  void count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double extra,
+                        std::vector<std::uint32_t>* touching);
+  void lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
+                        const ContactTable& history);
+
   std::int64_t builds_ = 0;
   double uniform_radius_ = 0.0;
   double uniform_mass_ = 0.0;
@@ -92,15 +109,5 @@ class NeighbourList {
 
 // Order that groups frozen grains first, then mobile grains by cell, ties by id.
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size);
-
-// Lane balance: the kernel runs a group of 8 grains as deep as its grain
-// with the most slots, and its full contact arithmetic as far as its grain
-// whose touching slots reach furthest. This order sorts each window of
-// kBalanceWindow consecutive store indices (frozen grains, then mobile ones,
-// by cell: cell_sort_order) by touching neighbours, then listed ones, most
-// first (ties keep their order), so that the grains of a group are alike.
-// The window keeps a group's grains in one region of the box.
-inline constexpr std::size_t kBalanceWindow = 256;
-std::vector<std::size_t> lane_balance_order(const GrainStore& grains, const Box& box, double reach, double skin);
 
 }  // namespace plugflow

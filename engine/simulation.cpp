@@ -36,15 +36,16 @@ void Simulation::rebuild() {
     grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
     grains.image_y[i] += Box::wrap(grains.y[i], box.ly);
   }
+  list.track_begins = settings.log_contacts;
   if (settings.sort_every_builds > 0) {
     if (list.builds() % settings.sort_every_builds == 0) {
       const double max_radius = *std::max_element(grains.radius.begin(), grains.radius.end());
       grains.permute(cell_sort_order(grains, box, 2.0 * max_radius + interaction_reach() + settings.skin));
     }
-    grains.permute(lane_balance_order(grains, box, interaction_reach(), settings.skin));
+    list.build_balanced(grains, box, interaction_reach(), settings.skin, history);
+  } else {
+    list.build(grains, box, interaction_reach(), settings.skin, history);
   }
-  list.track_begins = settings.log_contacts;
-  list.build(grains, box, interaction_reach(), settings.skin, history);
   grains.x_built = grains.x;
   grains.y_built = grains.y;
   grains.z_built = grains.z;

@@ -180,15 +180,22 @@ TEST_CASE("lane balance: a permutation within windows, most touching neighbours 
     return std::make_pair(depth, t);
   };
   const auto [before, unused] = contact_depth();
-  const std::vector<std::size_t> order = lane_balance_order(g, box, reach, skin);
-  std::vector<std::size_t> sorted = order;
-  std::sort(sorted.begin(), sorted.end());
-  for (std::size_t k = 0; k < sorted.size(); ++k) REQUIRE(sorted[k] == k);
-  for (std::size_t k = 0; k < order.size(); ++k) CHECK(order[k] / kBalanceWindow == k / kBalanceWindow);
-  g.permute(order);
+  std::map<std::int64_t, std::size_t> index_before;
+  for (std::size_t i = 0; i < g.size(); ++i) index_before[g.id[i]] = i;
+  NeighbourList list;
+  list.build_balanced(g, box, reach, skin, ContactTable{});
+  const std::size_t window = NeighbourList::kBalanceWindow;
+  std::set<std::int64_t> ids;
+  for (std::size_t k = 0; k < g.size(); ++k) {
+    ids.insert(g.id[k]);
+    CHECK(index_before.at(g.id[k]) / window == k / window);
+  }
+  CHECK(ids.size() == g.size());
   const auto [after, t] = contact_depth();
   for (std::size_t k = 1; k < g.size(); ++k)
-    if (k % kBalanceWindow != 0) CHECK(t[k - 1] >= t[k]);
+    if (k % window != 0) CHECK(t[k - 1] >= t[k]);
   MESSAGE("summed group contact depth: " << before << " before, " << after << " after");
   CHECK(after < 0.9 * before);
+  // The list is the list of the permuted store.
+  CHECK(listed(g, list) == brute_force(g, box, reach + skin));
 }
