@@ -29,7 +29,7 @@ struct SimulationSettings {
   double angle_deg = 22.0;       // tilt once the pile has settled
   std::int64_t tilt_step = 0;    // gravity is along -z before this step
   double skin = 0.1;
-  int sort_every_builds = 10;    // cell-sort the store every this many list builds
+  int sort_every_builds = 10;    // cell-sort the store every this many list builds (and lane-balance it at every build); 0: never
   double runaway_overlap = 0.25; // fraction of the smaller diameter that stops the run
   bool log_contacts = false;
   // What counts as a contact for the log (SPEC 4): false: overlap (delta >
