@@ -101,7 +101,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
                           const ContactTable& history) {
   CellGrid grid;
   grid.build(grains, box, cell_size(grains, reach, skin));
-  count_neighbours(grains, box, grid, reach + skin, nullptr);
+  count_neighbours(grains, box, grid, reach, skin, nullptr);
   lay_out_and_fill(grains, box, grid, reach, skin, history);
 }
 
@@ -111,7 +111,7 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   CellGrid grid;
   grid.build(grains, box, cell_size(grains, reach, skin));
   std::vector<std::uint32_t> touching;
-  count_neighbours(grains, box, grid, reach + skin, &touching);
+  count_neighbours(grains, box, grid, reach, skin, &touching);
   std::vector<std::size_t> order(n);
   std::iota(order.begin(), order.end(), 0);
   for (std::size_t w = 0; w < n; w += kBalanceWindow)
@@ -132,8 +132,8 @@ double NeighbourList::cell_size(const GrainStore& grains, double reach, double s
   return 2.0 * max_radius + reach + skin;
 }
 
-void NeighbourList::count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double extra,
-                                     std::vector<std::uint32_t>* touching) {
+void NeighbourList::count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach,
+                                     double skin, std::vector<std::uint32_t>* touching) {
   const std::size_t n = grains.size();
   count.assign(n, 0);
   if (touching) touching->assign(n, 0);
@@ -141,9 +141,9 @@ void NeighbourList::count_neighbours(const GrainStore& grains, const Box& box, c
   for (std::size_t i = 0; i < n; ++i) {
     if (grains.frozen[i]) continue;
     std::uint32_t listed = 0, touch = 0;
-    for_each_near(grid, grains, box, i, extra, [&](std::uint32_t j, double rsq) {
-      const double radsum = grains.radius[i] + grains.radius[j];
-      touch += rsq < radsum * radsum ? 1 : 0;
+    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) {
+      const double interact = grains.radius[i] + grains.radius[j] + reach;
+      touch += rsq < interact * interact ? 1 : 0;
       ++listed;
     });
     count[i] = listed;

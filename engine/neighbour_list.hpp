@@ -64,11 +64,12 @@ class NeighbourList {
              const ContactTable& history);
   // The same, after putting the grains in lane-balance order: the kernel
   // runs a group of 8 grains as deep as its grain with the most slots, and
-  // its full contact arithmetic as far as its grain whose touching slots
-  // reach furthest, so each window of kBalanceWindow consecutive store
-  // indices (a patch of cells after cell_sort_order) is sorted by touching
-  // neighbours, then listed ones, most first (ties keep their order;
-  // GrainStore::permute). One neighbour search serves both.
+  // its full contact arithmetic as far as its grain whose slots in reach
+  // (touching, or in the cohesive well) go furthest, so each window of
+  // kBalanceWindow consecutive store indices (a patch of cells after
+  // cell_sort_order) is sorted by neighbours in reach, then listed ones,
+  // most first (ties keep their order; GrainStore::permute). One neighbour
+  // search serves both.
   void build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
                       const ContactTable& history);
   static constexpr std::size_t kBalanceWindow = 256;
@@ -95,8 +96,9 @@ class NeighbourList {
 
  private:
   static double cell_size(const GrainStore& grains, double reach, double skin);
-  // count (and, if asked, the touching neighbours) per grain.
-  void count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double extra,
+  // count (and, if asked, the neighbours in reach: touching, or in the
+  // cohesive well) per grain.
+  void count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
                         std::vector<std::uint32_t>* touching);
   void lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
                         const ContactTable& history);
