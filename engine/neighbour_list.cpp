@@ -110,14 +110,14 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   const std::size_t n = grains.size();
   CellGrid grid;
   grid.build(grains, box, cell_size(grains, reach, skin));
-  std::vector<std::uint32_t> touching;
-  count_neighbours(grains, box, grid, reach, skin, &touching);
+  std::vector<std::uint32_t> in_reach;
+  count_neighbours(grains, box, grid, reach, skin, &in_reach);
   std::vector<std::size_t> order(n);
   std::iota(order.begin(), order.end(), 0);
   for (std::size_t w = 0; w < n; w += kBalanceWindow)
     std::stable_sort(order.begin() + w, order.begin() + std::min(n, w + kBalanceWindow),
                      [&](std::size_t a, std::size_t b) {
-                       return touching[a] != touching[b] ? touching[a] > touching[b] : count[a] > count[b];
+                       return in_reach[a] != in_reach[b] ? in_reach[a] > in_reach[b] : count[a] > count[b];
                      });
   grains.permute(order);
   std::vector<std::uint32_t> counted(n);
@@ -133,21 +133,21 @@ double NeighbourList::cell_size(const GrainStore& grains, double reach, double s
 }
 
 void NeighbourList::count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach,
-                                     double skin, std::vector<std::uint32_t>* touching) {
+                                     double skin, std::vector<std::uint32_t>* in_reach) {
   const std::size_t n = grains.size();
   count.assign(n, 0);
-  if (touching) touching->assign(n, 0);
+  if (in_reach) in_reach->assign(n, 0);
 #pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (grains.frozen[i]) continue;
-    std::uint32_t listed = 0, touch = 0;
+    std::uint32_t listed = 0, interacting = 0;
     for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) {
       const double interact = grains.radius[i] + grains.radius[j] + reach;
-      touch += rsq < interact * interact ? 1 : 0;
+      interacting += rsq < interact * interact ? 1 : 0;
       ++listed;
     });
     count[i] = listed;
-    if (touching) (*touching)[i] = touch;
+    if (in_reach) (*in_reach)[i] = interacting;
   }
 }
 
@@ -156,8 +156,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
   const std::size_t n = grains.size();
   const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
 
-  // The neighbours of grain i within reach + skin; with nearest_first, in
-  // that order (ties by id), else in cell order (enough to count them).
+  // The neighbours of grain i within reach + skin, nearest first (ties by id).
   using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
   auto candidates = [&](std::size_t i, std::vector<Candidate>& out) {
     out.clear();

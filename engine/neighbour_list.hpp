@@ -99,7 +99,7 @@ class NeighbourList {
   // count (and, if asked, the neighbours in reach: touching, or in the
   // cohesive well) per grain.
   void count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
-                        std::vector<std::uint32_t>* touching);
+                        std::vector<std::uint32_t>* in_reach);
   void lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
                         const ContactTable& history);
 
