@@ -19,15 +19,6 @@ ContactTable::ContactTable(std::vector<ContactRecord> records) : records_(std::m
   std::sort(records_.begin(), records_.end(), key_less);
 }
 
-const ContactRecord* ContactTable::find(std::int64_t id_a, std::int64_t id_b) const {
-  ContactRecord probe;
-  probe.id_a = id_a;
-  probe.id_b = id_b;
-  auto it = std::lower_bound(records_.begin(), records_.end(), probe, key_less);
-  if (it == records_.end() || it->id_a != id_a || it->id_b != id_b) return nullptr;
-  return &*it;
-}
-
 std::pair<std::size_t, std::size_t> ContactTable::range_of(std::int64_t id_a) const {
   const auto [lo, hi] = std::equal_range(records_.begin(), records_.end(), id_a, IdALess{});
   return {static_cast<std::size_t>(lo - records_.begin()), static_cast<std::size_t>(hi - records_.begin())};

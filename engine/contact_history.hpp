@@ -21,7 +21,6 @@ class ContactTable {
  public:
   // Records must be unique per (id_a, id_b); sorts them for lookup.
   explicit ContactTable(std::vector<ContactRecord> records = {});
-  const ContactRecord* find(std::int64_t id_a, std::int64_t id_b) const;
   // The records [first, last) whose smaller id is id_a (they are adjacent),
   // for many lookups of one grain's contacts.
   std::pair<std::size_t, std::size_t> range_of(std::int64_t id_a) const;

@@ -73,6 +73,9 @@ class NeighbourList {
   void build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
                       const ContactTable& history);
   static constexpr std::size_t kBalanceWindow = 256;
+  // The cell size of the list's grid (and of cell_sort_order): the largest
+  // diameter plus the reach and the skin.
+  static double cell_size(const GrainStore& grains, double reach, double skin);
   // The contacts currently held, once per pair, u oriented from the smaller id.
   ContactTable extract_history(const GrainStore& grains) const;
 
@@ -95,7 +98,6 @@ class NeighbourList {
   double min_radius() const { return min_radius_; }
 
  private:
-  static double cell_size(const GrainStore& grains, double reach, double skin);
   // count (and, if asked, the neighbours in reach: touching, or in the
   // cohesive well) per grain.
   void count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,

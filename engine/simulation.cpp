@@ -38,10 +38,8 @@ void Simulation::rebuild() {
   }
   list.track_begins = settings.log_contacts;
   if (settings.sort_every_builds > 0) {
-    if (list.builds() % settings.sort_every_builds == 0) {
-      const double max_radius = *std::max_element(grains.radius.begin(), grains.radius.end());
-      grains.permute(cell_sort_order(grains, box, 2.0 * max_radius + interaction_reach() + settings.skin));
-    }
+    if (list.builds() % settings.sort_every_builds == 0)
+      grains.permute(cell_sort_order(grains, box, NeighbourList::cell_size(grains, interaction_reach(), settings.skin)));
     list.build_balanced(grains, box, interaction_reach(), settings.skin, history);
   } else {
     list.build(grains, box, interaction_reach(), settings.skin, history);
