@@ -2,6 +2,7 @@
 #include "engine/integrator.hpp"
 #include "engine/parallel.hpp"
 #include "engine/simd8.hpp"
+#include "engine/work_split.hpp"
 
 #include <omp.h>
 
@@ -27,6 +28,7 @@ struct ForceScratch {
   std::vector<std::vector<ContactEnd>> ended;  // per block
   std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
   std::vector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
+  WorkSplit split;                             // the threads' shares of the blocks
 };
 
 struct Laws {
@@ -35,7 +37,7 @@ struct Laws {
   double kt, gamma_t, mu, reach;
 };
 
-constexpr std::size_t kBlockGroups = 64;  // groups per block: the unit of work of a thread and of the tallies
+constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work of a thread and of the tallies (32: a share moves by 256 grains)
 
 // The force kernel. Each group of 8 consecutive grains runs as one
 // simd8::V per quantity, one lane per grain; lane l walks the slots of its
@@ -59,9 +61,11 @@ constexpr std::size_t kBlockGroups = 64;  // groups per block: the unit of work 
 // dx_j)), the closing half kick into a second velocity buffer (other
 // groups still read the old velocities) and, with ForceRequest::drift_next,
 // the next step's opening kick and drift into a second position buffer. No
-// group waits for another: the threads take static halves of the blocks of
-// groups (each core keeps its half in cache), each block's arithmetic and
-// tally are the same whoever runs it, and tallies add in block order.
+// group waits for another: the threads take contiguous shares of the
+// blocks of groups (each core keeps its share in cache), sized by the time
+// each took on the last calls (WorkSplit: the base's blocks cost more),
+// each block's arithmetic and tally are the same whoever runs it, and
+// tallies add in block order.
 // kUniform: every grain has the radius list.uniform_radius() and the mass
 // list.uniform_mass() (the paper's monodisperse grains): constants instead
 // of gathers and of the per-slot effective mass, with the same values.
@@ -96,13 +100,21 @@ class Kernel {
         v->resize(n);
     if (req_.kick && req_.drift_next)
       for (std::vector<double>* v : {&scratch_.x, &scratch_.y, &scratch_.z}) v->resize(n);
-#pragma omp parallel for schedule(static) if (n > parallel_threshold())
-    for (std::size_t b = 0; b < blocks; ++b) {
-      LaneTally t;
-      std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
-      for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G) group(G, t, ended);
-      scratch_.partial[b] = t.sum();
+#pragma omp parallel if (n > parallel_threshold())
+    {
+#pragma omp single
+      scratch_.split.prepare(omp_get_num_threads(), blocks);  // the team as it is (then a barrier)
+      const int me = omp_get_thread_num();
+      const double start = omp_get_wtime();
+      for (std::size_t b = scratch_.split.first(me); b < scratch_.split.last(me); ++b) {
+        LaneTally t;
+        std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
+        for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G) group(G, t, ended);
+        scratch_.partial[b] = t.sum();
+      }
+      scratch_.split.record(me, omp_get_wtime() - start);
     }
+    scratch_.split.update();
     if (req_.kick && req_.drift_next) {
       std::swap(g_.x, scratch_.x);
       std::swap(g_.y, scratch_.y);
