@@ -253,32 +253,20 @@ std::size_t NeighbourList::slot_count() const {
   return total;
 }
 
-ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
+std::size_t NeighbourList::held_count() const {
   std::size_t held = 0;
   for (std::size_t i = 0; i < count.size(); ++i)
     for (std::size_t k = 0; k < count[i]; ++k) {
       const std::size_t s = slot(i, k);
       held += (flags[s] & kSpeaks) && (flags[s] & kEngaged) ? 1 : 0;
     }
+  return held;
+}
+
+ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
   std::vector<ContactRecord> records;
-  records.reserve(held);  // exactly: 56 B per contact, no growth slack
-  for (std::size_t i = 0; i < count.size(); ++i) {
-    for (std::size_t k = 0; k < count[i]; ++k) {
-      const std::size_t s = slot(i, k);
-      if (!(flags[s] & kSpeaks) || !(flags[s] & kEngaged)) continue;
-      const std::uint32_t j = neighbour[s];
-      const double sign = grains.id[i] < grains.id[j] ? 1.0 : -1.0;  // to the smaller id's orientation
-      ContactRecord r;
-      r.id_a = std::min(grains.id[i], grains.id[j]);
-      r.id_b = std::max(grains.id[i], grains.id[j]);
-      r.ux = sign * ux[s];
-      r.uy = sign * uy[s];
-      r.uz = sign * uz[s];
-      r.begin_step = track_begins ? begin_step[s] : -1;  // -1: in contact since an untracked step
-      r.begin_height = track_begins ? begin_height[s] : 0.0;
-      records.push_back(r);
-    }
-  }
+  records.reserve(held_count());  // exactly: 56 B per contact, no growth slack
+  for_each_held(grains, [&](const ContactRecord& r) { records.push_back(r); });
   return ContactTable(std::move(records));
 }
 

@@ -1,6 +1,7 @@
 #pragma once
 // Cell list plus Verlet list with a skin, laid out for the force kernel
 // (see NeighbourList).
+#include <algorithm>
 #include <cstdint>
 #include <vector>
 
@@ -78,6 +79,11 @@ class NeighbourList {
   static double cell_size(const GrainStore& grains, double reach, double skin);
   // The contacts currently held, once per pair, u oriented from the smaller id.
   ContactTable extract_history(const GrainStore& grains) const;
+  // The same records in store order, one at a time (a checkpoint streams
+  // them to its file without a table: 56 B per contact), and their number.
+  template <class F>
+  void for_each_held(const GrainStore& grains, F&& f) const;
+  std::size_t held_count() const;
 
   std::int64_t builds() const { return builds_; }
   void set_builds(std::int64_t n) { builds_ = n; }
@@ -110,6 +116,27 @@ class NeighbourList {
   double uniform_mass_ = 0.0;
   double min_radius_ = 0.0;
 };
+
+template <class F>
+void NeighbourList::for_each_held(const GrainStore& grains, F&& f) const {
+  for (std::size_t i = 0; i < count.size(); ++i) {
+    for (std::size_t k = 0; k < count[i]; ++k) {
+      const std::size_t s = slot(i, k);
+      if (!(flags[s] & kSpeaks) || !(flags[s] & kEngaged)) continue;
+      const std::uint32_t j = neighbour[s];
+      const double sign = grains.id[i] < grains.id[j] ? 1.0 : -1.0;  // to the smaller id's orientation
+      ContactRecord r;
+      r.id_a = std::min(grains.id[i], grains.id[j]);
+      r.id_b = std::max(grains.id[i], grains.id[j]);
+      r.ux = sign * ux[s];
+      r.uy = sign * uy[s];
+      r.uz = sign * uz[s];
+      r.begin_step = track_begins ? begin_step[s] : -1;  // -1: in contact since an untracked step
+      r.begin_height = track_begins ? begin_height[s] : 0.0;
+      f(r);
+    }
+  }
+}
 
 // Order that groups frozen grains first, then mobile grains by cell, ties by id.
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size);

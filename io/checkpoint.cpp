@@ -56,11 +56,25 @@ template <class Archive>
 void serialize(Archive& ar, Box& b) {
   ar(b.lx, b.ly);
 }
+// The held contacts of a simulation's list, written as cereal writes a
+// std::vector<ContactRecord> (its size, then each record) but one record at
+// a time, in store order, without a table (56 B per contact) in memory.
+struct HeldContacts {
+  const NeighbourList& list;
+  const GrainStore& grains;
+  template <class Archive>
+  void save(Archive& ar) const {
+    ar(cereal::make_size_tag(static_cast<cereal::size_type>(list.held_count())));
+    list.for_each_held(grains, [&](const ContactRecord& r) { ar(const_cast<ContactRecord&>(r)); });
+  }
+};
+
 // The checkpoint's fields in file order, from a CheckpointState or (writing)
-// straight from a Simulation: the same bytes either way.
-template <class Archive>
+// straight from a Simulation: the same bytes either way (Contacts: a
+// std::vector<ContactRecord> in store order, or HeldContacts).
+template <class Archive, class Contacts>
 void archive_fields(Archive& ar, std::string& scene_toml, Box& box, std::int64_t& step, SimulationSettings& settings,
-                    GrainStore& grains, std::vector<ContactRecord>& contacts, std::int64_t& neighbour_builds,
+                    GrainStore& grains, Contacts& contacts, std::int64_t& neighbour_builds,
                     EnergyBudget& budget, EnergyTally& last_tally, EnergyTally& last_measured,
                     std::vector<ContactEnd>& pending_contact_ends, std::int64_t& contact_log_rows) {
   ar(scene_toml, box, step, settings, grains, contacts, neighbour_builds, budget, last_tally, last_measured,
@@ -201,7 +215,8 @@ CheckpointState capture_checkpoint(const Simulation& sim, const std::string& sce
   s.step = sim.step;
   s.settings = sim.settings;
   s.grains = sim.grains;
-  s.contacts = sim.list.extract_history(sim.grains).release();
+  s.contacts.reserve(sim.list.held_count());
+  sim.list.for_each_held(sim.grains, [&](const ContactRecord& r) { s.contacts.push_back(r); });  // as HeldContacts writes them
   s.neighbour_builds = sim.list.builds();
   s.budget = sim.budget;
   s.last_tally = sim.last_tally;
@@ -293,9 +308,9 @@ void write_checkpoint(const std::string& path, const CheckpointState& state) {
 void write_checkpoint(const std::string& path, const Simulation& sim, const std::string& scene_toml,
                       std::int64_t contact_log_rows) {
   sim.require_between_steps("write_checkpoint()");
-  // Only the history is gathered into a table (56 B per contact); the grains
-  // are written from the simulation itself, not from a copy.
-  std::vector<ContactRecord> contacts = sim.list.extract_history(sim.grains).release();
+  // The grains and the history go to the file from the simulation itself,
+  // not from a copy.
+  HeldContacts contacts{sim.list, sim.grains};
   std::string scene = scene_toml;
   Box box = sim.box;
   std::int64_t step = sim.step, builds = sim.list.builds(), rows = contact_log_rows;

@@ -4,6 +4,7 @@
 // the run with the previous checkpoint intact.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <map>
 #include <memory>
@@ -81,6 +82,13 @@ const fs::path& reference_run(const std::string& name) {
   return runs[name]->path;
 }
 
+// Half the reference run's wall time: the run is then stepping (a fixed
+// delay outlasts the whole run once the engine is fast enough, and comes
+// too early on a loaded machine).
+std::chrono::milliseconds halfway() {
+  return std::chrono::milliseconds(std::max(100, static_cast<int>(500.0 * g_reference_seconds)));
+}
+
 }  // namespace
 
 TEST_CASE("restart: SIGTERM, then resume with 1 or 2 threads, ends bitwise like the straight run") {
@@ -92,7 +100,7 @@ TEST_CASE("restart: SIGTERM, then resume with 1 or 2 threads, ends bitwise like 
   for (const std::string threads : {"1", "2"}) {
     const fs::path run = dir.path / ("term" + threads);
     const int status = interrupt({"run", scene("dense_pile.toml"), "-o", run.string(), "--threads", "2"},
-                                 dir.path / "log.txt", std::chrono::milliseconds(900), SIGTERM);
+                                 dir.path / "log.txt", halfway(), SIGTERM);
     CHECK(status == 0);
     const std::string state = read_file((run / "run_state").string());
     CHECK((state == "interrupted\n" || state == "finished\n"));
@@ -239,15 +247,16 @@ TEST_CASE("restart: a disk that fills while checkpointing stops the run; the pre
 }
 
 TEST_CASE("restart: SIGUSR1 checkpoints and the run carries on") {
+  const fs::path reference = reference_run("dense_pile.toml") / "run";
   ScratchDir dir;
   const fs::path run = dir.path / "usr1";
   const pid_t pid = spawn_plugflow({"run", scene("dense_pile.toml"), "-o", run.string()}, (dir.path / "log").string());
-  std::this_thread::sleep_for(std::chrono::milliseconds(700));
+  std::this_thread::sleep_for(halfway());
   kill(pid, SIGUSR1);
   CHECK(wait_plugflow(pid) == 0);
   CHECK(read_file((run / "run_state").string()) == "finished\n");
   CHECK(read_file((run / "log.txt").string()).find("SIGUSR1") != std::string::npos);
-  check_same_run(reference_run("dense_pile.toml") / "run", run);
+  check_same_run(reference, run);
 }
 
 TEST_CASE("restart: the contact log holds every ended contact once, with physical lifetimes") {
