@@ -31,6 +31,12 @@ struct ForceScratch {
   WorkSplit split;                             // the threads' shares of the blocks
 };
 
+// One per calling thread (the OpenMP team works inside one call).
+ForceScratch& force_scratch() {
+  static thread_local ForceScratch scratch;
+  return scratch;
+}
+
 struct Laws {
   laws::NormalHooke normal;
   laws::GaussianCohesion cohesion;
@@ -497,7 +503,7 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
                      p.cohesion_reach()};
   // Kernels are specialised so that a scene without cohesion, tangential
   // damping or size dispersion runs code that does not evaluate them at all.
-  static thread_local ForceScratch scratch;
+  ForceScratch& scratch = force_scratch();
   return with_flags(
       [&](auto cohesive, auto damped, auto measure, auto virial, auto uniform, auto advance) {
         using Cohesion = std::conditional_t<decltype(cohesive)::value, laws::GaussianCohesion, laws::NoCohesion>;
@@ -507,6 +513,12 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
       },
       p.has_cohesion(), p.has_tangential_damping(), request.measure, request.virial != nullptr,
       list.one_kind(), request.advance_history);
+}
+
+void release_force_buffers() {
+  ForceScratch& s = force_scratch();
+  for (std::vector<double>* v : {&s.vx, &s.vy, &s.vz, &s.wx, &s.wy, &s.wz, &s.x, &s.y, &s.z})
+    std::vector<double>().swap(*v);
 }
 
 }  // namespace plugflow

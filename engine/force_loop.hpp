@@ -49,4 +49,10 @@ struct ForceRequest {
 EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& box,
                            const ContactParams& params, const ForceRequest& request);
 
+// Frees the calling thread's kernel buffers (the second velocity and
+// position buffers: 72 B per grain), which hold nothing between calls; the
+// next call allocates them again. A list rebuild calls it so that its own
+// temporaries take their place instead of adding to the peak.
+void release_force_buffers();
+
 }  // namespace plugflow

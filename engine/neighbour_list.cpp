@@ -123,6 +123,8 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   std::vector<std::uint32_t> counted(n);
   for (std::size_t k = 0; k < n; ++k) counted[k] = count[order[k]];
   count.swap(counted);
+  for (auto* v : {&counted, &in_reach}) std::vector<std::uint32_t>().swap(*v);  // not kept through the fill
+  std::vector<std::size_t>().swap(order);
   grid.build(grains, box, cell_size(grains, reach, skin));
   lay_out_and_fill(grains, box, grid, reach, skin, history);
 }

@@ -31,6 +31,7 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
 }
 
 void Simulation::rebuild() {
+  release_force_buffers();  // stale between steps; the history table takes their memory
   const ContactTable history = list.extract_history(grains);
   for (std::size_t i = 0; i < grains.size(); ++i) {
     grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
