@@ -25,8 +25,6 @@ class ContactTable {
   // for many lookups of one grain's contacts.
   std::pair<std::size_t, std::size_t> range_of(std::int64_t id_a) const;
   const std::vector<ContactRecord>& records() const { return records_; }
-  // The sorted records, moved out (no copy of a table that is about to go).
-  std::vector<ContactRecord> release() && { return std::move(records_); }
 
  private:
   std::vector<ContactRecord> records_;

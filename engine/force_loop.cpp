@@ -7,6 +7,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <type_traits>
 #include <utility>
@@ -29,6 +30,8 @@ struct ForceScratch {
   std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
   std::vector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
   WorkSplit split;                             // the threads' shares of the blocks
+  std::array<std::vector<double>*, 6> velocity_buffers() { return {&vx, &vy, &vz, &wx, &wy, &wz}; }
+  std::array<std::vector<double>*, 3> position_buffers() { return {&x, &y, &z}; }
 };
 
 // One per calling thread (the OpenMP team works inside one call).
@@ -102,10 +105,9 @@ class Kernel {
       for (std::size_t b = 0; b < blocks; ++b) scratch_.ended[b].clear();
     }
     if (req_.kick)
-      for (std::vector<double>* v : {&scratch_.vx, &scratch_.vy, &scratch_.vz, &scratch_.wx, &scratch_.wy, &scratch_.wz})
-        v->resize(n);
+      for (std::vector<double>* v : scratch_.velocity_buffers()) v->resize(n);
     if (req_.kick && req_.drift_next)
-      for (std::vector<double>* v : {&scratch_.x, &scratch_.y, &scratch_.z}) v->resize(n);
+      for (std::vector<double>* v : scratch_.position_buffers()) v->resize(n);
 #pragma omp parallel if (n > parallel_threshold())
     {
 #pragma omp single
@@ -517,8 +519,8 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
 
 void release_force_buffers() {
   ForceScratch& s = force_scratch();
-  for (std::vector<double>* v : {&s.vx, &s.vy, &s.vz, &s.wx, &s.wy, &s.wz, &s.x, &s.y, &s.z})
-    std::vector<double>().swap(*v);
+  for (std::vector<double>* v : s.velocity_buffers()) std::vector<double>().swap(*v);
+  for (std::vector<double>* v : s.position_buffers()) std::vector<double>().swap(*v);
 }
 
 }  // namespace plugflow

@@ -258,18 +258,19 @@ std::size_t NeighbourList::slot_count() const {
 std::size_t NeighbourList::held_count() const {
   std::size_t held = 0;
   for (std::size_t i = 0; i < count.size(); ++i)
-    for (std::size_t k = 0; k < count[i]; ++k) {
-      const std::size_t s = slot(i, k);
-      held += (flags[s] & kSpeaks) && (flags[s] & kEngaged) ? 1 : 0;
-    }
+    for (std::size_t k = 0; k < count[i]; ++k) held += holds(slot(i, k)) ? 1 : 0;
   return held;
 }
 
-ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
+std::vector<ContactRecord> NeighbourList::held_records(const GrainStore& grains) const {
   std::vector<ContactRecord> records;
   records.reserve(held_count());  // exactly: 56 B per contact, no growth slack
   for_each_held(grains, [&](const ContactRecord& r) { records.push_back(r); });
-  return ContactTable(std::move(records));
+  return records;
+}
+
+ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
+  return ContactTable(held_records(grains));
 }
 
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size) {

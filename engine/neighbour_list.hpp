@@ -79,8 +79,10 @@ class NeighbourList {
   static double cell_size(const GrainStore& grains, double reach, double skin);
   // The contacts currently held, once per pair, u oriented from the smaller id.
   ContactTable extract_history(const GrainStore& grains) const;
-  // The same records in store order, one at a time (a checkpoint streams
-  // them to its file without a table: 56 B per contact), and their number.
+  // The same records in store order: all at once, or one at a time (a
+  // checkpoint streams them to its file without a table: 56 B per
+  // contact), and their number.
+  std::vector<ContactRecord> held_records(const GrainStore& grains) const;
   template <class F>
   void for_each_held(const GrainStore& grains, F&& f) const;
   std::size_t held_count() const;
@@ -111,6 +113,9 @@ class NeighbourList {
   void lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
                         const ContactTable& history);
 
+  // Slot s holds a contact: the pair's representative, engaged.
+  bool holds(std::size_t s) const { return (flags[s] & kSpeaks) && (flags[s] & kEngaged); }
+
   std::int64_t builds_ = 0;
   double uniform_radius_ = 0.0;
   double uniform_mass_ = 0.0;
@@ -122,7 +127,7 @@ void NeighbourList::for_each_held(const GrainStore& grains, F&& f) const {
   for (std::size_t i = 0; i < count.size(); ++i) {
     for (std::size_t k = 0; k < count[i]; ++k) {
       const std::size_t s = slot(i, k);
-      if (!(flags[s] & kSpeaks) || !(flags[s] & kEngaged)) continue;
+      if (!holds(s)) continue;
       const std::uint32_t j = neighbour[s];
       const double sign = grains.id[i] < grains.id[j] ? 1.0 : -1.0;  // to the smaller id's orientation
       ContactRecord r;

@@ -215,8 +215,7 @@ CheckpointState capture_checkpoint(const Simulation& sim, const std::string& sce
   s.step = sim.step;
   s.settings = sim.settings;
   s.grains = sim.grains;
-  s.contacts.reserve(sim.list.held_count());
-  sim.list.for_each_held(sim.grains, [&](const ContactRecord& r) { s.contacts.push_back(r); });  // as HeldContacts writes them
+  s.contacts = sim.list.held_records(sim.grains);  // in the order HeldContacts writes them
   s.neighbour_builds = sim.list.builds();
   s.budget = sim.budget;
   s.last_tally = sim.last_tally;
