@@ -72,6 +72,12 @@ void CellGrid::build(const GrainStore& grains, const Box& box, double min_cell_s
   for (std::size_t i = 0; i < n; ++i) grain_of_slot[fill[cell_of_grain[i]]++] = static_cast<std::uint32_t>(i);
 }
 
+void CellGrid::renumber(const std::vector<std::size_t>& order) {
+  std::vector<std::uint32_t> new_index(order.size());
+  for (std::size_t k = 0; k < order.size(); ++k) new_index[order[k]] = static_cast<std::uint32_t>(k);
+  for (std::uint32_t& i : grain_of_slot) i = new_index[i];
+}
+
 int CellGrid::cell_of(double x, double y, double z) const {
   const int cx = clamp_index(x / size_x, nx);
   const int cy = clamp_index(y / size_y, ny);
@@ -123,9 +129,9 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   std::vector<std::uint32_t> counted(n);
   for (std::size_t k = 0; k < n; ++k) counted[k] = count[order[k]];
   count.swap(counted);
+  grid.renumber(order);  // the fill sorts each grain's candidates by distance and id: order within a cell is moot
   for (auto* v : {&counted, &in_reach}) std::vector<std::uint32_t>().swap(*v);  // not kept through the fill
   std::vector<std::size_t>().swap(order);
-  grid.build(grains, box, cell_size(grains, reach, skin));
   lay_out_and_fill(grains, box, grid, reach, skin, history);
 }
 

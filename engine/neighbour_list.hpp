@@ -19,6 +19,9 @@ struct CellGrid {
   std::vector<std::uint32_t> grain_of_slot;  // grains, grouped by cell
 
   void build(const GrainStore& grains, const Box& box, double min_cell_size);
+  // After GrainStore::permute(order): the same cells, their grains by their
+  // new store indices (order within a cell is then not by index).
+  void renumber(const std::vector<std::size_t>& order);
   int cell_of(double x, double y, double z) const;
   // Distinct cells adjacent to (and including) cell (cx, cy, cz).
   int neighbour_cells(int cx, int cy, int cz, int out[27]) const;
