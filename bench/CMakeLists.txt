@@ -7,3 +7,14 @@ add_executable(head_on head_on.cpp)
 target_link_libraries(head_on PRIVATE plugflow_engine)
 add_executable(machine_peak machine_peak.cpp)
 target_compile_options(machine_peak PRIVATE -Wno-uninitialized)  # GCC 12 header false positive in _mm512_reduce_add_pd
+# kernel_ab: this tree's force kernel against another tree's, in one process
+# (bench/kernel_ab.cpp). Configure with -DPLUGFLOW_AB_DIR=/path/to/other/tree.
+set(PLUGFLOW_AB_DIR "" CACHE PATH "another plugflow tree whose engine/force_loop.cpp bench/kernel_ab runs as B")
+if(PLUGFLOW_AB_DIR)
+  set(ab_kernel ${PLUGFLOW_AB_DIR}/engine/force_loop.cpp)
+  add_executable(kernel_ab kernel_ab.cpp ${ab_kernel})
+  target_link_libraries(kernel_ab PRIVATE plugflow_io)
+  set_source_files_properties(${ab_kernel} PROPERTIES
+    COMPILE_DEFINITIONS "compute_forces=compute_forces_b;release_force_buffers=release_force_buffers_b;simd8=simd8_b"
+    INCLUDE_DIRECTORIES ${PLUGFLOW_AB_DIR})
+endif()

@@ -23,8 +23,17 @@ namespace {
 using simd8::M;
 using simd8::V;
 
+// A slot row that goes to the kernel's full path: its geometry from pass 1.
+// Pass 2 adds its force parts for pass 3 (the works of the energy budget).
+struct RowGeometry {
+  V dx, dy, dz, rsq;
+  V rinv, f_spring, f_damp, f_coh, ft0, ft1, ft2;  // from pass 2
+  std::size_t k;  // the row (slot depth) in its group
+};
+
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
+  std::vector<std::vector<RowGeometry>> rows;  // per team thread: a group's rows for the full path
   std::vector<EnergyTally> partial;            // per block
   std::vector<std::vector<ContactEnd>> ended;  // per block
   std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
@@ -50,24 +59,31 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 
 // The force kernel. Each group of 8 consecutive grains runs as one
 // simd8::V per quantity, one lane per grain; lane l walks the slots of its
-// grain, nearest first (NeighbourList), and for each:
-//  - the geometry, from its own grain i to the partner j (gathers of the 8
-//    partners' positions); slots where no lane touches, none is in the
-//    cohesive reach and none holds history stop here;
-//  - otherwise the normal, cohesive and tangential forces and the history
-//    of the slot, all in the orientation i -> j. The two slots of a pair
-//    compute the same arithmetic on negated inputs, so they hold exactly
-//    opposite histories and forces (the rotational term R_i w_i + R_j w_j
-//    is written symmetrically in i and j so that FMA contraction cannot
-//    tell the two apart);
-//  - the force parts add up per grain (spring, damping, cohesion,
-//    tangential, torque) in slot order;
-//  - contact begins and ends (rare) are logged by the pair's
-//    representative slot, lane by lane.
+// grain, nearest first (NeighbourList), in three passes over the slot rows
+// (row k: the k-th slot of each of the 8 grains):
+//  1. every row: the geometry, from its own grain i to the partner j
+//     (gathers of the 8 partners' positions). Rows where no lane touches,
+//     none is in the cohesive reach and none holds history stop here; the
+//     others keep dx, dy, dz, r^2 in a per-thread L1 buffer (RowGeometry).
+//  2. those rows: the normal, cohesive and tangential forces and the
+//     history of the slot, all in the orientation i -> j. The two slots of
+//     a pair compute the same arithmetic on negated inputs, so they hold
+//     exactly opposite histories and forces (the rotational term R_i w_i +
+//     R_j w_j is written symmetrically in i and j so that FMA contraction
+//     cannot tell the two apart). The pair forces and n x f_t add up per
+//     grain in slot order; each row's force parts go to the buffer. Contact
+//     begins and ends (rare) are logged by the pair's representative slot,
+//     lane by lane.
+//  3. per grain, after its force and so its step s_i are known: each part's
+//     work, sum over the rows of F_part,ij . s_i, in slot order.
+// Separate passes keep the long dependency chain of a contact (gather,
+// distance, normal, history, Coulomb) free of the geometry's gathers and
+// branches and of 12 per-part sums, so that the out-of-order core overlaps
+// consecutive rows (bench/kernel_ab: 4 to 8% on chute_20000).
 // Then, per grain: gravity, the total force and torque, the work of each
-// part over the trapezoid halves that meet at this evaluation (the sum over
-// grains of F_part,i . dx_i equals the sum over pairs of F_part . (dx_i -
-// dx_j)), the closing half kick into a second velocity buffer (other
+// part over the trapezoid halves that meet at this evaluation (pass 3; the
+// sum over grains of F_part,i . dx_i equals the sum over pairs of F_part .
+// (dx_i - dx_j)), the closing half kick into a second velocity buffer (other
 // groups still read the old velocities) and, with ForceRequest::drift_next,
 // the next step's opening kick and drift into a second position buffer. No
 // group waits for another: the threads take contiguous shares of the
@@ -104,6 +120,8 @@ class Kernel {
       if (scratch_.ended.size() < blocks) scratch_.ended.resize(blocks);
       for (std::size_t b = 0; b < blocks; ++b) scratch_.ended[b].clear();
     }
+    std::size_t deepest = 1;
+    for (std::size_t G = 0; G < groups; ++G) deepest = std::max(deepest, list_.depth(G));
     if (req_.kick)
       for (std::vector<double>* v : scratch_.velocity_buffers()) v->resize(n);
     if (req_.kick && req_.drift_next)
@@ -111,13 +129,21 @@ class Kernel {
 #pragma omp parallel if (n > parallel_threshold())
     {
 #pragma omp single
-      scratch_.split.prepare(omp_get_num_threads(), blocks);  // the team as it is (then a barrier)
+      {
+        scratch_.split.prepare(omp_get_num_threads(), blocks);  // the team as it is (then a barrier)
+        if (scratch_.rows.size() < static_cast<std::size_t>(omp_get_num_threads()))
+          scratch_.rows.resize(omp_get_num_threads());
+        for (std::vector<RowGeometry>& r : scratch_.rows)
+          if (r.size() < deepest) r.resize(deepest);
+      }
       const int me = omp_get_thread_num();
+      RowGeometry* rows = scratch_.rows[me].data();
       const double start = omp_get_wtime();
       for (std::size_t b = scratch_.split.first(me); b < scratch_.split.last(me); ++b) {
         LaneTally t;
         std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
-        for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G) group(G, t, ended);
+        for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G)
+          group(G, t, ended, rows);
         scratch_.partial[b] = t.sum();
       }
       scratch_.split.record(me, omp_get_wtime() - start);
@@ -209,6 +235,27 @@ class Kernel {
     }
   }
 
+  // A slot row's lanes: in the list, touching, in the cohesive reach, and
+  // their flags.
+  struct RowState {
+    M in_list, touching, in_reach, flags, held, before, speaks;
+  };
+  RowState classify(M real, std::size_t k, V rsq, V radsum, const std::uint8_t* flag_row) const {
+    RowState r;
+    r.in_list = real > static_cast<std::int64_t>(k);
+    r.touching = r.in_list & (rsq < radsum * radsum);
+    r.in_reach = M{};
+    if constexpr (Cohesion::enabled) {
+      const V interact = radsum + reach_;
+      r.in_reach = r.in_list & (rsq < interact * interact);
+    }
+    r.flags = simd8::widen(simd8::load8(flag_row));
+    r.held = (r.flags & NeighbourList::kHeld) != 0;  // u is zero elsewhere: not even loaded
+    r.before = (r.flags & NeighbourList::kEngaged) != 0;
+    r.speaks = (r.flags & NeighbourList::kSpeaks) != 0;
+    return r;
+  }
+
   // A block's tally, lane by lane (summed over lanes once per block).
   struct LaneTally {
     V work_gravity{}, work_spring{}, work_damp{}, work_coh{}, work_tan{}, pending{}, telescoping{};
@@ -234,7 +281,7 @@ class Kernel {
     }
   };
 
-  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended) {
+  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended, RowGeometry* __restrict rows) {
     GrainStore& g = g_;
     NeighbourList& list = list_;
     const std::size_t n = g.size();
@@ -267,115 +314,127 @@ class Kernel {
     if (valid == simd8::kLanes) real = simd8::widen(simd8::load(list.count.data() + i0));
     else for (std::size_t l = 0; l < valid; ++l) real[l] = list.count[i0 + l];
 
-    V fsx{}, fsy{}, fsz{}, fdx{}, fdy{}, fdz{}, fcx{}, fcy{}, fcz{}, ftx{}, fty{}, ftz{}, nftx{}, nfty{}, nftz{};
+    V fx_pairs{}, fy_pairs{}, fz_pairs{}, nftx{}, nfty{}, nftz{};  // the pair forces and n x f_t, summed in slot order
     V max_overlap{};
     V vir[9] = {};
     V e_spring{}, e_tangential{}, e_cohesion{};
     M contacts{};
     const std::size_t base = list.group_offset[G], deep = list.depth(G);
+    // Pass 1, every slot row: the geometry. Rows where some lane touches, is
+    // in the cohesive reach or holds history go to pass 2 (in `rows`);
+    // elsewhere only a cohesive contact that left the reach can end.
+    std::size_t full = 0;
+    const double lx = box_.lx, ly = box_.ly;  // not reread after each store
     for (std::size_t k = 0; k < deep; ++k) {
       const std::size_t s0 = base + k * simd8::kLanes;
-      const M in_list = real > static_cast<std::int64_t>(k);
       const simd8::I j = simd8::load(pj + s0);
-      const V dx = Box::image_near(xi - simd8::gather(px, j), box_.lx);
-      const V dy = Box::image_near(yi - simd8::gather(py, j), box_.ly);
+      const V dx = Box::image_near(xi - simd8::gather(px, j), lx);
+      const V dy = Box::image_near(yi - simd8::gather(py, j), ly);
       const V dz = zi - simd8::gather(pz, j);
-      const V rj = kUniform ? ri : simd8::gather(prad, j);
       const V rsq = dx * dx + dy * dy + dz * dz;
+      const RowState row = classify(real, k, rsq, kUniform ? ri + ri : ri + simd8::gather(prad, j), pflags + s0);
+      // Without a branch on the geometry (it would wait for the gathers and
+      // mispredict at every switch between full and skipped rows): the row
+      // is written in any case and kept if it needs the full path.
+      const bool needs_full = simd8::any(row.touching | row.in_reach | row.held);
+      rows[full].dx = dx;
+      rows[full].dy = dy;
+      rows[full].dz = dz;
+      rows[full].rsq = rsq;
+      rows[full].k = k;
+      full += needs_full ? 1 : 0;
+      const unsigned ended_here = needs_full ? 0u : simd8::bits(row.speaks & row.before);  // touching nowhere
+      if (ended_here) log_events(ended_here, row.touching, s0, i0, j, ended);
+    }
+    // Pass 2: the full path of those rows.
+    for (std::size_t q = 0; q < full; ++q) {
+      RowGeometry& geometry = rows[q];
+      const std::size_t k = geometry.k;
+      const std::size_t s0 = base + k * simd8::kLanes;
+      const simd8::I j = simd8::load(pj + s0);
+      const V dx = geometry.dx, dy = geometry.dy, dz = geometry.dz, rsq = geometry.rsq;
+      const V rj = kUniform ? ri : simd8::gather(prad, j);
       const V radsum = ri + rj;
-      const M touching = in_list & (rsq < radsum * radsum);
-      M in_reach{};
-      if constexpr (Cohesion::enabled) {
-        const V interact = radsum + reach_;
-        in_reach = in_list & (rsq < interact * interact);
-      }
-      const M flags = simd8::widen(simd8::load8(pflags + s0));
-      const M held = (flags & NeighbourList::kHeld) != 0;  // u is zero elsewhere: not even loaded
-      const M before = (flags & NeighbourList::kEngaged) != 0;
-      const M speaks = (flags & NeighbourList::kSpeaks) != 0;
+      const RowState row = classify(real, k, rsq, radsum, pflags + s0);
+      const M in_list = row.in_list, touching = row.touching, in_reach = row.in_reach, flags = row.flags,
+              before = row.before, speaks = row.speaks;
       M engaged = touching;
-      if (simd8::any(touching | in_reach | held)) {
-        V r, rinv;
-        simd8::sqrt_and_inverse(rsq, r, rinv);
-        rinv = in_list ? rinv : V{};  // padding slots: n = 0, not 0 x inf
-        const V nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
-        const V overlap = radsum - r;
-        max_overlap = touching ? simd8::max(max_overlap, overlap) : max_overlap;
-        V f_coh{};
-        if constexpr (Cohesion::enabled) {
-          const auto cohesion = cohesion_;
-          const M in_well = in_reach & cohesion.in_range(overlap);
-          f_coh = in_well ? cohesion.force(overlap) : V{};
-          if constexpr (kMeasure) e_cohesion += in_well & speaks ? cohesion.energy(overlap) : V{};
-          if (req_.cohesive_contacts) engaged = engaged | in_well;
-        }
-        const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
-                                : simd8::load(pmeff + s0);
-        const V vx = vxi - simd8::gather(pvx, j), vy = vyi - simd8::gather(pvy, j), vz = vzi - simd8::gather(pvz, j);
-        const V vn = vx * nx + vy * ny + vz * nz;
-        const V f_spring = touching ? normal.spring(overlap) : V{};
-        const V f_damp = touching ? normal.damping(meff, vn) : V{};
-        // R_i w_i + R_j w_j, symmetric in i and j bit for bit.
-        const V wxj = simd8::gather(pwx, j), wyj = simd8::gather(pwy, j), wzj = simd8::gather(pwz, j);
-        V sx, sy, sz;
-        if constexpr (kUniform) {
-          sx = ri * (wxi + wxj);
-          sy = ri * (wyi + wyj);
-          sz = ri * (wzi + wzj);
-        } else {
-          const V rs = 0.5 * (ri + rj), rd = 0.5 * (ri - rj);
-          sx = rs * (wxi + wxj) + rd * (wxi - wxj);
-          sy = rs * (wyi + wyj) + rd * (wyi - wyj);
-          sz = rs * (wzi + wzj) + rd * (wzi - wzj);
-        }
-        const V vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
-                vt2 = vz - vn * nz - (sx * ny - sy * nx);
-        V u0 = simd8::load(hux + s0), u1 = simd8::load(huy + s0), u2 = simd8::load(huz + s0);
-        V ft0, ft1, ft2;
-        tangential.template apply_branch_free<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, f_spring + f_damp + f_coh,
-                                                        dt, u0, u1, u2, ft0, ft1, ft2);
-        u0 = touching ? u0 : V{};
-        u1 = touching ? u1 : V{};
-        u2 = touching ? u2 : V{};
-        simd8::store(hux + s0, u0);
-        simd8::store(huy + s0, u1);
-        simd8::store(huz + s0, u2);
-        const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
-        simd8::store(pflags + s0, simd8::narrow(next_flags));
-        ft0 = touching ? ft0 : V{};
-        ft1 = touching ? ft1 : V{};
-        ft2 = touching ? ft2 : V{};
-        fsx += f_spring * nx;
-        fsy += f_spring * ny;
-        fsz += f_spring * nz;
-        fdx += f_damp * nx;
-        fdy += f_damp * ny;
-        fdz += f_damp * nz;
-        if constexpr (Cohesion::enabled) {
-          fcx += f_coh * nx;
-          fcy += f_coh * ny;
-          fcz += f_coh * nz;
-        }
-        ftx += ft0;
-        fty += ft1;
-        ftz += ft2;
-        nftx += ny * ft2 - nz * ft1;
-        nfty += nz * ft0 - nx * ft2;
-        nftz += nx * ft1 - ny * ft0;
-        if constexpr (kMeasure) {
-          const M counted = touching & speaks;
-          contacts -= counted;  // true is -1
-          e_spring += counted ? normal.energy(overlap) : V{};
-          e_tangential += counted ? tangential.energy(u0, u1, u2) : V{};
-        }
-        if constexpr (kVirial) {
-          // Each grain holds half of r_ij (x) F_ij.
-          const V fn = f_spring + f_damp + f_coh;
-          const V f[3] = {fn * nx + ft0, fn * ny + ft1, fn * nz + ft2};
-          const V d[3] = {dx, dy, dz};
-          for (int a = 0; a < 3; ++a)
-            for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
-        }
+      V r, rinv;
+      simd8::sqrt_and_inverse(rsq, r, rinv);
+      rinv = in_list ? rinv : V{};  // padding slots: n = 0, not 0 x inf
+      const V nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
+      const V overlap = radsum - r;
+      max_overlap = touching ? simd8::max(max_overlap, overlap) : max_overlap;
+      V f_coh{};
+      if constexpr (Cohesion::enabled) {
+        const auto cohesion = cohesion_;
+        const M in_well = in_reach & cohesion.in_range(overlap);
+        f_coh = in_well ? cohesion.force(overlap) : V{};
+        if constexpr (kMeasure) e_cohesion += in_well & speaks ? cohesion.energy(overlap) : V{};
+        if (req_.cohesive_contacts) engaged = engaged | in_well;
+      }
+      const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
+                              : simd8::load(pmeff + s0);
+      const V vx = vxi - simd8::gather(pvx, j), vy = vyi - simd8::gather(pvy, j), vz = vzi - simd8::gather(pvz, j);
+      const V vn = vx * nx + vy * ny + vz * nz;
+      const V f_spring = touching ? normal.spring(overlap) : V{};
+      const V f_damp = touching ? normal.damping(meff, vn) : V{};
+      // R_i w_i + R_j w_j, symmetric in i and j bit for bit.
+      const V wxj = simd8::gather(pwx, j), wyj = simd8::gather(pwy, j), wzj = simd8::gather(pwz, j);
+      V sx, sy, sz;
+      if constexpr (kUniform) {
+        sx = ri * (wxi + wxj);
+        sy = ri * (wyi + wyj);
+        sz = ri * (wzi + wzj);
+      } else {
+        const V rs = 0.5 * (ri + rj), rd = 0.5 * (ri - rj);
+        sx = rs * (wxi + wxj) + rd * (wxi - wxj);
+        sy = rs * (wyi + wyj) + rd * (wyi - wyj);
+        sz = rs * (wzi + wzj) + rd * (wzi - wzj);
+      }
+      const V vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
+              vt2 = vz - vn * nz - (sx * ny - sy * nx);
+      V u0 = simd8::load(hux + s0), u1 = simd8::load(huy + s0), u2 = simd8::load(huz + s0);
+      V ft0, ft1, ft2;
+      tangential.template apply_branch_free<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, f_spring + f_damp + f_coh,
+                                                      dt, u0, u1, u2, ft0, ft1, ft2);
+      u0 = touching ? u0 : V{};
+      u1 = touching ? u1 : V{};
+      u2 = touching ? u2 : V{};
+      simd8::store(hux + s0, u0);
+      simd8::store(huy + s0, u1);
+      simd8::store(huz + s0, u2);
+      const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
+      simd8::store(pflags + s0, simd8::narrow(next_flags));
+      ft0 = touching ? ft0 : V{};
+      ft1 = touching ? ft1 : V{};
+      ft2 = touching ? ft2 : V{};
+      const V fn = f_spring + f_damp + f_coh;
+      fx_pairs += fn * nx + ft0;
+      fy_pairs += fn * ny + ft1;
+      fz_pairs += fn * nz + ft2;
+      geometry.rinv = rinv;
+      geometry.f_spring = f_spring;
+      geometry.f_damp = f_damp;
+      geometry.f_coh = f_coh;
+      geometry.ft0 = ft0;
+      geometry.ft1 = ft1;
+      geometry.ft2 = ft2;
+      nftx += ny * ft2 - nz * ft1;
+      nfty += nz * ft0 - nx * ft2;
+      nftz += nx * ft1 - ny * ft0;
+      if constexpr (kMeasure) {
+        const M counted = touching & speaks;
+        contacts -= counted;  // true is -1
+        e_spring += counted ? normal.energy(overlap) : V{};
+        e_tangential += counted ? tangential.energy(u0, u1, u2) : V{};
+      }
+      if constexpr (kVirial) {
+        // Each grain holds half of r_ij (x) F_ij.
+        const V f[3] = {fn * nx + ft0, fn * ny + ft1, fn * nz + ft2};
+        const V d[3] = {dx, dy, dz};
+        for (int a = 0; a < 3; ++a)
+          for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
       }
       const unsigned changed = simd8::bits(speaks & (engaged != before));
       if (changed) log_events(changed, engaged, s0, i0, j, ended);
@@ -392,7 +451,7 @@ class Kernel {
     const Inertia in = kUniform ? uniform_inertia_ : Inertia(mi, radius, dt);
     const V gx = live ? mi * req_.gravity[0] : V{}, gy = live ? mi * req_.gravity[1] : V{},
             gz = live ? mi * req_.gravity[2] : V{};
-    const V fx = fsx + fdx + fcx + ftx + gx, fy = fsy + fdy + fcy + fty + gy, fz = fsz + fdz + fcz + ftz + gz;
+    const V fx = fx_pairs + gx, fy = fy_pairs + gy, fz = fz_pairs + gz;
     const V tx = nftx * -radius, ty = nfty * -radius, tz = nftz * -radius;
     if (!req_.drift_next) {  // else the next opening kick is taken here and nothing reads them
       put3(g.fx, g.fy, g.fz, i0, valid, fx, fy, fz);
@@ -410,10 +469,17 @@ class Kernel {
     const V sdx = half * (dt * vx + cm * fx), sdy = half * (dt * vy + cm * fy), sdz = half * (dt * vz + cm * fz);
     const V sax = half * (dt * wx + ci * tx), say = half * (dt * wy + ci * ty), saz = half * (dt * wz + ci * tz);
     const V work_gravity = gx * sdx + gy * sdy + gz * sdz;
-    const V work_spring = fsx * sdx + fsy * sdy + fsz * sdz;
-    const V work_damp = fdx * sdx + fdy * sdy + fdz * sdz;
-    const V work_coh = fcx * sdx + fcy * sdy + fcz * sdz;
-    const V work_tan = ftx * sdx + fty * sdy + ftz * sdz + (tx * sax + ty * say + tz * saz);
+    // Pass 3: each part's work, F_part,ij . s_i summed over the full rows.
+    V work_spring{}, work_damp{}, work_coh{}, work_tan{};
+    for (std::size_t q = 0; q < full; ++q) {
+      const RowGeometry& r = rows[q];
+      const V along = (r.dx * r.rinv) * sdx + (r.dy * r.rinv) * sdy + (r.dz * r.rinv) * sdz;  // n . s_i
+      work_spring += r.f_spring * along;
+      work_damp += r.f_damp * along;
+      if constexpr (Cohesion::enabled) work_coh += r.f_coh * along;
+      work_tan += r.ft0 * sdx + r.ft1 * sdy + r.ft2 * sdz;
+    }
+    work_tan += tx * sax + ty * say + tz * saz;
     const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
     const V nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
     const V pending = 0.5 * (fx * (dt * vx + nm * fx) + fy * (dt * vy + nm * fy) + fz * (dt * vz + nm * fz)) +

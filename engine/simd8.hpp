@@ -50,7 +50,17 @@ inline U8 load8(const std::uint8_t* p) {
 inline void store(std::uint8_t* p, U8 v) { std::memcpy(p, &v, sizeof v); }
 inline M widen(I v) { return __builtin_convertvector(v, M); }
 inline U8 narrow(M v) { return __builtin_convertvector(v, U8); }
-inline M widen(U8 v) { return __builtin_convertvector(v, M); }
+inline M widen(U8 v) {
+#if defined(__AVX512F__)
+  // One vpmovzxbq: GCC lowers the generic conversion to about 25 scalar
+  // instructions (byte extractions and inserts).
+  long long b;
+  std::memcpy(&b, &v, sizeof v);
+  return reinterpret_cast<M>(_mm512_cvtepu8_epi64(_mm_cvtsi64_si128(b)));
+#else
+  return __builtin_convertvector(v, M);
+#endif
+}
 
 inline V gather(const double* base, I index) {
 #if defined(__AVX512F__)

@@ -43,20 +43,35 @@ struct TangentialHistory {
       u1 -= un * ny;
       u2 -= un * nz;
     }
-    const T damp = kDamped ? effective_mass * gamma_t : T{} * 0.0;
-    ft0 = -(kt * u0 + damp * vt0);
-    ft1 = -(kt * u1 + damp * vt1);
-    ft2 = -(kt * u2 + damp * vt2);
+    // Without damping the terms in gamma_t are left out, not multiplied by
+    // zero (the compiler must keep x * 0 and x + 0 for infinities and the
+    // sign of zero).
+    T damp{}, d0{}, d1{}, d2{};
+    if constexpr (kDamped) {
+      damp = effective_mass * gamma_t;
+      ft0 = -(kt * u0 + damp * vt0);
+      ft1 = -(kt * u1 + damp * vt1);
+      ft2 = -(kt * u2 + damp * vt2);
+    } else {
+      ft0 = -(kt * u0);
+      ft1 = -(kt * u1);
+      ft2 = -(kt * u2);
+    }
     const T ft_sq = ft0 * ft0 + ft1 * ft1 + ft2 * ft2;
     const T bound = mu * simd8::abs(normal_force);
     const auto slide = ft_sq > bound * bound;
     const auto stuck_at_zero = u_magnitude_sq == 0.0;
     const T scale = bound * simd8::rsqrt(ft_sq);
     const T zero = T{} * 0.0;
-    const T d0 = kDamped ? damp * vt0 / kt : zero;
-    const T d1 = kDamped ? damp * vt1 / kt : zero;
-    const T d2 = kDamped ? damp * vt2 / kt : zero;
-    const T us0 = scale * (u0 + d0) - d0, us1 = scale * (u1 + d1) - d1, us2 = scale * (u2 + d2) - d2;
+    T us0 = scale * u0, us1 = scale * u1, us2 = scale * u2;
+    if constexpr (kDamped) {
+      d0 = damp * vt0 / kt;
+      d1 = damp * vt1 / kt;
+      d2 = damp * vt2 / kt;
+      us0 = scale * (u0 + d0) - d0;
+      us1 = scale * (u1 + d1) - d1;
+      us2 = scale * (u2 + d2) - d2;
+    }
     const auto rescale_u = slide && !stuck_at_zero;
     u0 = select(rescale_u, us0, u0);
     u1 = select(rescale_u, us1, u1);

@@ -1,0 +1,121 @@
+// Two force kernels side by side in one process: this tree's
+// engine/force_loop.cpp (A) and another tree's (B, e.g. a git worktree of an
+// earlier commit), each advancing its own copy of the same state, step by
+// step in turn. On this shared machine whole runs differ by 10 to 50% with
+// the neighbours' load and between the two cores; steps taken in turn see
+// the same load, so the ratio of their per-step times is what a kernel
+// change is worth.
+//
+//   cmake -B build -DPLUGFLOW_AB_DIR=/path/to/other/tree && cmake --build build --target kernel_ab
+//   OMP_NUM_THREADS=1 build/bench/kernel_ab SCENE.toml [STEPS] [--warm W]
+//
+// B's force_loop.cpp is compiled with compute_forces, release_force_buffers
+// and the simd8 namespace renamed (bench/CMakeLists.txt), so the two differ
+// only in the kernel; the list, store and integrator are this tree's (B's
+// kernel must read the same NeighbourList). The scene must import a LAMMPS
+// data file. Prints the p10 and median ns per grain-step of each and the
+// ratio B / A of the per-step times (median over steps), and whether the
+// two trajectories stayed bitwise equal.
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "engine/scene_setup.hpp"
+#include "io/input_error.hpp"
+#include "io/lammps_data.hpp"
+#include "io/scene_toml.hpp"
+
+namespace plugflow {
+EnergyTally compute_forces_b(GrainStore& grains, NeighbourList& list, const Box& box, const ContactParams& params,
+                             const ForceRequest& request);
+}
+
+using namespace plugflow;
+
+namespace {
+using Kernel = EnergyTally (*)(GrainStore&, NeighbourList&, const Box&, const ContactParams&, const ForceRequest&);
+
+// One step as Simulation::advance takes it between outputs (the opening
+// kick and drift already taken by the previous evaluation).
+double timed_step(Simulation& sim, Kernel kernel, bool& beyond_skin) {
+  ++sim.step;
+  ForceRequest r;
+  r.dt = sim.settings.dt;
+  sim.gravity_vector(r.gravity);
+  r.step = sim.step;
+  r.kick = true;
+  r.drift_next = true;
+  r.skin = sim.settings.skin;
+  const auto t0 = std::chrono::steady_clock::now();
+  const EnergyTally tally = kernel(sim.grains, sim.list, sim.box, sim.params, r);
+  const auto t1 = std::chrono::steady_clock::now();
+  beyond_skin = tally.beyond_skin;
+  return std::chrono::duration<double, std::nano>(t1 - t0).count();
+}
+
+double quantile(std::vector<double> v, double p) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0 : v[static_cast<std::size_t>(p * static_cast<double>(v.size() - 1))];
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: kernel_ab SCENE.toml [STEPS] [--warm W]\n");
+    return 2;
+  }
+  std::int64_t steps = -1, warm = 20;
+  for (int k = 2; k < argc; ++k) {
+    if (std::strcmp(argv[k], "--warm") == 0 && k + 1 < argc) warm = std::stoll(argv[++k]);
+    else steps = std::stoll(argv[k]);
+  }
+  try {
+    const Scene scene = read_scene(argv[1]).scene;
+    if (!scene.imports_grains()) {
+      std::fprintf(stderr, "kernel_ab: %s: wanted a scene with initial.lammps_data\n", argv[1]);
+      return 2;
+    }
+    if (steps < 0) steps = scene.steps;
+    LammpsData data = read_lammps_data(scene.lammps_data, scene.frozen_types);
+    Simulation a = simulation_from_grains(scene, std::move(data.grains), data.box);
+    a.setup();
+    a.advance(false, nullptr, true);  // from here on each evaluation takes the next kick and drift
+    Simulation b = a;
+    std::vector<double> ta, tb, ratio;
+    const double grains = static_cast<double>(a.grains.size());
+    std::int64_t taken = 0;
+    for (std::int64_t k = 0; k < warm + steps; ++k) {
+      bool far_a = false, far_b = false;
+      const bool a_first = k % 2 == 0;  // neither always runs on the other's warm cache
+      double na, nb;
+      if (a_first) {
+        na = timed_step(a, compute_forces, far_a);
+        nb = timed_step(b, compute_forces_b, far_b);
+      } else {
+        nb = timed_step(b, compute_forces_b, far_b);
+        na = timed_step(a, compute_forces, far_a);
+      }
+      if (far_a || far_b) break;  // the next step needs a list rebuild: compare kernels, not builds
+      if (k < warm) continue;
+      ta.push_back(na / grains);
+      tb.push_back(nb / grains);
+      ratio.push_back(nb / na);
+      ++taken;
+    }
+    const bool same = a.grains.x == b.grains.x && a.grains.vx == b.grains.vx && a.grains.wz == b.grains.wz;
+    std::printf("%s: %.0f grains, %d threads, %lld steps each: ns per grain-step A p10 %.2f median %.2f, "
+                "B p10 %.2f median %.2f; B / A per step: median %.4f (p25 %.4f, p75 %.4f); trajectories %s\n",
+                argv[1], grains, omp_get_max_threads(), static_cast<long long>(taken), quantile(ta, 0.1),
+                quantile(ta, 0.5), quantile(tb, 0.1), quantile(tb, 0.5), quantile(ratio, 0.5), quantile(ratio, 0.25),
+                quantile(ratio, 0.75), same ? "bitwise equal" : "differ");
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "kernel_ab: %s\n", e.what());
+    return 2;
+  }
+  return 0;
+}
