@@ -10,9 +10,10 @@
 //   OMP_NUM_THREADS=1 build/bench/kernel_ab SCENE.toml [STEPS] [--warm W]
 //
 // B's force_loop.cpp is compiled with compute_forces, release_force_buffers
-// and the simd8 namespace renamed (bench/CMakeLists.txt), so the two differ
-// only in the kernel; the list, store and integrator are this tree's (B's
-// kernel must read the same NeighbourList). The scene must import a LAMMPS
+// and the simd8 namespace renamed, against this tree's headers
+// (bench/CMakeLists.txt; -DPLUGFLOW_AB_OWN_HEADERS=ON for B's own), so the
+// two differ only in the kernel: the list, store and integrator are this
+// tree's. B's request lacks the fields this tree added at its end. The scene must import a LAMMPS
 // data file. Prints the p10 and median ns per grain-step of each and the
 // ratio B / A of the per-step times (median over steps), and whether the
 // two trajectories stayed bitwise equal.
@@ -51,6 +52,7 @@ double timed_step(Simulation& sim, Kernel kernel, bool& beyond_skin) {
   r.kick = true;
   r.drift_next = true;
   r.skin = sim.settings.skin;
+  r.moved = 0.0;  // only the evaluations' own drifts move the grains here
   const auto t0 = std::chrono::steady_clock::now();
   const EnergyTally tally = kernel(sim.grains, sim.list, sim.box, sim.params, r);
   const auto t1 = std::chrono::steady_clock::now();

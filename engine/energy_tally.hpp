@@ -19,6 +19,8 @@ struct EnergyTally {
   double energy_normal_spring = 0, energy_tangential_spring = 0, energy_cohesion = 0;
   std::int64_t contacts = 0;
   bool beyond_skin = false;  // with ForceRequest::drift_next: the drift took a grain beyond skin / 2
+  double max_drift = 0;      // with ForceRequest::drift_next: the longest drift of a grain
+  std::int64_t rows_skipped = 0;  // slot rows not looked at: nothing can touch there (NeighbourList::clear_until)
 
   void add(const EnergyTally& o) {
     work_gravity += o.work_gravity;
@@ -34,6 +36,8 @@ struct EnergyTally {
     energy_cohesion += o.energy_cohesion;
     contacts += o.contacts;
     beyond_skin = beyond_skin || o.beyond_skin;
+    max_drift = std::max(max_drift, o.max_drift);
+    rows_skipped += o.rows_skipped;
   }
   double work_total() const {
     return work_gravity + work_normal_spring + work_normal_damping + work_tangential + work_cohesion;

@@ -120,6 +120,8 @@ class Kernel {
       if (scratch_.ended.size() < blocks) scratch_.ended.resize(blocks);
       for (std::size_t b = 0; b < blocks; ++b) scratch_.ended[b].clear();
     }
+    if (req_.moved < 0.0) list_.forget_clearances();
+    else list_.travel += req_.moved;
     std::size_t deepest = 1;
     for (std::size_t G = 0; G < groups; ++G) deepest = std::max(deepest, list_.depth(G));
     if (req_.kick)
@@ -164,6 +166,9 @@ class Kernel {
     }
     EnergyTally total;
     for (const EnergyTally& p : scratch_.partial) total.add(p);
+    // Each pair's separation shrank by at most the drift of both grains
+    // (the margin: the drift's own round-off, far below it).
+    if (req_.kick && req_.drift_next) list_.travel += 2.0 * total.max_drift * (1.0 + 1e-12);
     if (req_.ended)
       for (std::size_t b = 0; b < blocks; ++b)
         req_.ended->insert(req_.ended->end(), scratch_.ended[b].begin(), scratch_.ended[b].end());
@@ -261,6 +266,8 @@ class Kernel {
     V work_gravity{}, work_spring{}, work_damp{}, work_coh{}, work_tan{}, pending{}, telescoping{};
     V max_overlap{}, e_spring{}, e_tangential{}, e_cohesion{};
     M contacts{};
+    V max_drift_sq{};
+    std::int64_t rows_skipped = 0;
     bool beyond_skin = false;
     EnergyTally sum() const {
       EnergyTally t;
@@ -277,6 +284,10 @@ class Kernel {
       t.energy_cohesion = simd8::sum(e_cohesion);
       for (int l = 0; l < simd8::kLanes; ++l) t.contacts += contacts[l];
       t.beyond_skin = beyond_skin;
+      t.rows_skipped = rows_skipped;
+      double drift_sq = 0.0;
+      for (int l = 0; l < simd8::kLanes; ++l) drift_sq = std::max(drift_sq, max_drift_sq[l]);
+      t.max_drift = std::sqrt(drift_sq);
       return t;
     }
   };
@@ -325,14 +336,21 @@ class Kernel {
     // elsewhere only a cohesive contact that left the reach can end.
     std::size_t full = 0;
     const double lx = box_.lx, ly = box_.ly;  // not reread after each store
+    const double travel = list.travel;
+    double* __restrict clear_until = list.clear_until.data() + base / simd8::kLanes;  // this group's rows
     for (std::size_t k = 0; k < deep; ++k) {
+      if (travel < clear_until[k]) {  // nothing can have come within reach since the row's last look
+        ++t.rows_skipped;
+        continue;
+      }
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
       const V dx = Box::image_near(xi - simd8::gather(px, j), lx);
       const V dy = Box::image_near(yi - simd8::gather(py, j), ly);
       const V dz = zi - simd8::gather(pz, j);
       const V rsq = dx * dx + dy * dy + dz * dz;
-      const RowState row = classify(real, k, rsq, kUniform ? ri + ri : ri + simd8::gather(prad, j), pflags + s0);
+      const V radsum = kUniform ? ri + ri : ri + simd8::gather(prad, j);
+      const RowState row = classify(real, k, rsq, radsum, pflags + s0);
       // Without a branch on the geometry (it would wait for the gathers and
       // mispredict at every switch between full and skipped rows): the row
       // is written in any case and kept if it needs the full path.
@@ -343,6 +361,13 @@ class Kernel {
       rows[full].rsq = rsq;
       rows[full].k = k;
       full += needs_full ? 1 : 0;
+      // A row that needs nothing now: its clearance, a lower bound of the
+      // smallest gap beyond the reach of its lanes (r from the 14-bit
+      // estimate, made a lower bound by 2^-13; lanes past the grain's list:
+      // none), less a margin for the round-off of the comparisons.
+      const V r_low = rsq * simd8::rsqrt_estimate(rsq) * (1.0 - 0x1p-13);
+      const V gap = row.in_list ? r_low - (Cohesion::enabled ? radsum + reach_ : radsum) : simd8::broadcast(1e300);
+      clear_until[k] = needs_full ? clear_until[k] : travel + simd8::min(gap) - 1e-9;
       const unsigned ended_here = needs_full ? 0u : simd8::bits(row.speaks & row.before);  // touching nowhere
       if (ended_here) log_events(ended_here, row.touching, s0, i0, j, ended);
     }
@@ -507,6 +532,8 @@ class Kernel {
         const V dx = x1 - lanes(g.x_built.data(), i0, valid, 0.0), dy = y1 - lanes(g.y_built.data(), i0, valid, 0.0),
                 dz = z1 - lanes(g.z_built.data(), i0, valid, 0.0);
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
+        const V mx = x1 - xi, my = y1 - yi, mz = z1 - zi;  // exact: x1 and xi are close
+        t.max_drift_sq = simd8::max(t.max_drift_sq, mx * mx + my * my + mz * mz);
       }
       put3(scratch_.vx, scratch_.vy, scratch_.vz, i0, valid, nvx, nvy, nvz);
       put3(scratch_.wx, scratch_.wy, scratch_.wz, i0, valid, nwx, nwy, nwz);

@@ -202,6 +202,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
     std::vector<double>().swap(begin_height);
   }
   flags.assign(slots, 0);
+  forget_clearances();
   // Each grain's records as the smaller id: a lookup is then a scan of a few.
   std::vector<std::pair<std::uint32_t, std::uint32_t>> records_of(n);
   const std::vector<ContactRecord>& records = history.records();

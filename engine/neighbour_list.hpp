@@ -63,6 +63,7 @@ class NeighbourList {
   std::vector<double> begin_height;
   bool track_begins = true;  // set before build(); Simulation: settings.log_contacts
 
+
   // reach: largest separation beyond touching at which a pair interacts.
   void build(const GrainStore& grains, const Box& box, double reach, double skin,
              const ContactTable& history);
@@ -123,6 +124,23 @@ class NeighbourList {
   double uniform_radius_ = 0.0;
   double uniform_mass_ = 0.0;
   double min_radius_ = 0.0;
+
+ public:
+  // Rows the force kernel need not look at (ForceRequest::moved): `travel`
+  // bounds how much the separation of any pair has shrunk since the rows'
+  // clearances were taken (twice the largest drift of a grain, summed over
+  // the drifts the kernel took); row r (the slots r * kGroupSize ..
+  // r * kGroupSize + 7, the k-th of 8 grains) can have no lane touching or
+  // in reach, nor history, while travel < clear_until[r]: its last look
+  // found every lane's gap beyond the reach larger than clear_until[r]
+  // minus the travel then. A build and an evaluation after unknown motion
+  // forget them all.
+  std::vector<double> clear_until;  // per row
+  double travel = 0.0;
+  void forget_clearances() {
+    clear_until.assign(neighbour.size() / kGroupSize, -1.0);
+    travel = 0.0;
+  }
 };
 
 template <class F>

@@ -88,6 +88,16 @@ inline V rsqrt(V x) {
   return x;
 #endif
 }
+// 1 / sqrt(x) within a relative 2^-14 (AVX-512's estimate; elsewhere
+// 1 / sqrt): for bounds that allow for it.
+inline V rsqrt_estimate(V x) {
+#if defined(__AVX512F__)
+  return _mm512_rsqrt14_pd(x);
+#else
+  for (int l = 0; l < kLanes; ++l) x[l] = 1.0 / std::sqrt(x[l]);
+  return x;
+#endif
+}
 // a * b + c rounded once, whatever the optimiser does with the code
 // around it (GCC's contraction of a * b + c into an FMA depends on the rest
 // of the function: a product used twice is not fused). For arithmetic that
@@ -156,6 +166,11 @@ inline unsigned bits(M m) {
 }
 inline bool any(M m) { return bits(m) != 0; }
 
+inline double min(V v) {
+  double m = v[0];
+  for (int l = 1; l < kLanes; ++l) m = v[l] < m ? v[l] : m;
+  return m;
+}
 inline double sum(V v) {  // lane order, for the per-group tallies
   double s = 0.0;
   for (int l = 0; l < kLanes; ++l) s += v[l];

@@ -78,6 +78,7 @@ void Simulation::restore_list(const ContactTable& history) {
 }
 
 void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_next) {
+  const bool drift_pending = ahead_;  // the previous evaluation took this step's drift
   const bool moved_far = ahead_ ? ahead_beyond_skin_ : kick_and_drift(grains, settings.dt, settings.skin);
   ahead_ = false;
   ++step;
@@ -86,6 +87,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   r.kick = true;
   r.drift_next = drift_next;
   r.skin = settings.skin;
+  r.moved = moved_far || !drift_pending ? -1.0 : 0.0;  // kick_and_drift's motion is not counted
   const EnergyTally tally = compute_forces(grains, list, box, params, r);
   ahead_ = drift_next;
   ahead_beyond_skin_ = tally.beyond_skin;

@@ -108,6 +108,55 @@ TEST_CASE("determinism: shuffling the grain order does not change the physics") 
   CHECK(std::equal(plain.begin(), plain.end(), shuffled.begin()));
 }
 
+TEST_CASE("determinism: skipping the slot rows that cannot touch changes nothing, in a violent flow") {
+  // The settled pile shaken (random velocities up to 4 d/tau, spins up to
+  // 8 / tau): contacts begin within a few steps in rows last seen clear.
+  // One run skips rows by their clearance (NeighbourList::clear_until),
+  // the other forgets the clearances before every step; both must be
+  // bitwise the same, and the first must have skipped many rows.
+  for (bool polydisperse : {false, true}) {
+    for (double cohesion : {0.0, 0.8}) {
+      CAPTURE(polydisperse);
+      CAPTURE(cohesion);
+      auto run = [&](bool skipping, std::int64_t* skipped, std::int64_t* begun) {
+        const std::size_t threshold = parallel_threshold();
+        parallel_threshold() = 0;
+        Simulation sim = falling_pile(0, cohesion);
+        sim.grains = settled_pile(polydisperse);
+        sim.settings.log_contacts = true;
+        std::mt19937_64 random(5);
+        std::uniform_real_distribution<double> u(-1.0, 1.0);
+        for (std::size_t i = 0; i < sim.grains.size(); ++i) {
+          if (sim.grains.frozen[i]) continue;
+          sim.grains.vx[i] = 4.0 * u(random) / std::sqrt(3.0);
+          sim.grains.vy[i] = 4.0 * u(random) / std::sqrt(3.0);
+          sim.grains.vz[i] = 4.0 * u(random) / std::sqrt(3.0);
+          sim.grains.wz[i] = 8.0 * u(random);
+        }
+        sim.setup();
+        *skipped = 0;
+        for (int k = 0; k < 600; ++k) {
+          if (!skipping) sim.list.forget_clearances();
+          sim.advance(false, nullptr, true);
+          *skipped += sim.last_tally.rows_skipped;
+        }
+        *begun = static_cast<std::int64_t>(sim.ended_contacts.size());
+        sim.advance();
+        parallel_threshold() = threshold;
+        return state_by_id(sim);
+      };
+      std::int64_t skipped = 0, none = 0, ended = 0, ended_too = 0;
+      const std::vector<double> with = run(true, &skipped, &ended);
+      const std::vector<double> without = run(false, &none, &ended_too);
+      CHECK(none == 0);
+      CHECK(skipped > 600 * 20);  // of about 400 * 8 / 8 = 400 rows per step
+      CHECK(ended > 200);         // contacts did begin and end: the skipping was put to the test
+      REQUIRE(with.size() == without.size());
+      CHECK(std::equal(with.begin(), with.end(), without.begin()));
+    }
+  }
+}
+
 TEST_CASE("determinism: the fused next-step kick and drift give bitwise the same run as separate ones") {
   for (bool polydisperse : {false, true}) {
     for (double cohesion : {0.0, 0.8}) {
