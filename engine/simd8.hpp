@@ -166,10 +166,14 @@ inline unsigned bits(M m) {
 }
 inline bool any(M m) { return bits(m) != 0; }
 
-inline double min(V v) {
+inline double min(V v) {  // the smallest lane (none NaN)
+#if defined(__AVX512F__)
+  return _mm512_reduce_min_pd(v);
+#else
   double m = v[0];
   for (int l = 1; l < kLanes; ++l) m = v[l] < m ? v[l] : m;
   return m;
+#endif
 }
 inline double sum(V v) {  // lane order, for the per-group tallies
   double s = 0.0;
