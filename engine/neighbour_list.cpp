@@ -14,26 +14,60 @@ int clamp_index(double t, int n) {
 }
 constexpr int kMaxCells = 1 << 24;
 
-// Calls f(j, r_ij^2) for every grain j != i closer than R_i + R_j + extra
-// (periodic images in x and y), in cell order.
+// Minimum image of a coordinate difference: one compare for the grains of
+// a build (wrapped into the box, |d| < length), Box::image otherwise.
+inline double near_image(double d, double length) {
+  if (__builtin_expect(std::fabs(d) >= 1.5 * length, 0)) return Box::image(d, length);
+  return Box::image_near(d, length);
+}
+
+// Calls f(j, r_ij^2, near) for every grain j of the 27 cells around grain
+// i's (j != i; periodic in x and y), near: closer than R_i + R_j + extra.
+// Every candidate is passed, so that callers count and collect without a
+// branch on the distance (one in five is near: a branch would mispredict);
+// with 3 or more cells across, the 3 cells of each x-row are one slot range.
 template <class F>
 void for_each_near(const CellGrid& grid, const GrainStore& grains, const Box& box, std::size_t i, double extra,
                    F&& f) {
-  const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i];
-  const int c = grid.cell_of(xi, yi, zi);
-  const int cx = c % grid.nx, cy = (c / grid.nx) % grid.ny, cz = c / (grid.nx * grid.ny);
-  int cells[27];
-  const int ncells = grid.neighbour_cells(cx, cy, cz, cells);
-  for (int k = 0; k < ncells; ++k) {
-    for (std::uint32_t s = grid.cell_start[cells[k]]; s < grid.cell_start[cells[k] + 1]; ++s) {
-      const std::uint32_t j = grid.grain_of_slot[s];
-      if (j == i) continue;
-      const double dx = box.image_x(xi - grains.x[j]);
-      const double dy = box.image_y(yi - grains.y[j]);
-      const double dz = zi - grains.z[j];
-      const double range = grains.radius[i] + grains.radius[j] + extra;
+  const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i], ri = grains.radius[i] + extra;
+  const double lx = box.lx, ly = box.ly;
+  const double* __restrict px = grains.x.data();
+  const double* __restrict py = grains.y.data();
+  const double* __restrict pz = grains.z.data();
+  const double* __restrict pr = grains.radius.data();
+  const std::uint32_t* __restrict slot_grain = grid.grain_of_slot.data();
+  auto visit = [&](std::uint32_t s0, std::uint32_t s1) {
+    for (std::uint32_t s = s0; s < s1; ++s) {
+      const std::uint32_t j = slot_grain[s];
+      const double dx = near_image(xi - px[j], lx);
+      const double dy = near_image(yi - py[j], ly);
+      const double dz = zi - pz[j];
+      const double range = ri + pr[j];
       const double rsq = dx * dx + dy * dy + dz * dz;
-      if (rsq < range * range) f(j, rsq);
+      f(j, rsq, (rsq < range * range) & (j != i));
+    }
+  };
+  const int c = grid.cell_of(xi, yi, zi);
+  const int nx = grid.nx, ny = grid.ny, cx = c % nx, cy = (c / nx) % ny, cz = c / (nx * ny);
+  const std::uint32_t* start = grid.cell_start.data();
+  if (nx < 3 || ny < 3) {  // the periodic wrap can visit a cell twice: distinct cells one by one
+    int cells[27];
+    const int ncells = grid.neighbour_cells(cx, cy, cz, cells);
+    for (int k = 0; k < ncells; ++k) visit(start[cells[k]], start[cells[k] + 1]);
+    return;
+  }
+  for (int z = std::max(cz - 1, 0); z <= std::min(cz + 1, grid.nz - 1); ++z) {
+    for (int dy = -1; dy <= 1; ++dy) {
+      const int row = (z * ny + (cy + dy + ny) % ny) * nx;
+      if (cx == 0) {
+        visit(start[row], start[row + 2]);
+        visit(start[row + nx - 1], start[row + nx]);
+      } else if (cx == nx - 1) {
+        visit(start[row + nx - 2], start[row + nx]);
+        visit(start[row], start[row + 1]);
+      } else {
+        visit(start[row + cx - 1], start[row + cx + 2]);
+      }
     }
   }
 }
@@ -149,10 +183,10 @@ void NeighbourList::count_neighbours(const GrainStore& grains, const Box& box, c
   for (std::size_t i = 0; i < n; ++i) {
     if (grains.frozen[i]) continue;
     std::uint32_t listed = 0, interacting = 0;
-    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) {
+    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq, bool near) {
       const double interact = grains.radius[i] + grains.radius[j] + reach;
-      interacting += rsq < interact * interact ? 1 : 0;
-      ++listed;
+      interacting += near & (rsq < interact * interact) ? 1 : 0;
+      listed += near ? 1 : 0;
     });
     count[i] = listed;
     if (in_reach) (*in_reach)[i] = interacting;
@@ -167,11 +201,16 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
   // The neighbours of grain i within reach + skin, nearest first (ties by id).
   using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
   auto candidates = [&](std::size_t i, std::vector<Candidate>& out) {
-    out.clear();
-    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq) { out.push_back({rsq, j}); });
-    std::sort(out.begin(), out.end(), [&](const Candidate& a, const Candidate& b) {
+    if (out.size() < count[i] + 1) out.resize(count[i] + 1);  // count[i] near ones, then one written and not kept
+    std::size_t found = 0;
+    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq, bool near) {
+      out[found] = {rsq, j};
+      found += near ? 1 : 0;
+    });
+    std::sort(out.begin(), out.begin() + found, [&](const Candidate& a, const Candidate& b) {
       return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
     });
+    return found;  // == count[i]: the same arithmetic as the count
   };
 
   // The counts are in; lay out the groups, then fill them.
@@ -225,8 +264,8 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
     for (std::size_t G = 0; G < group_count; ++G) {
       for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
         if (grains.frozen[i]) continue;
-        candidates(i, found);
-        for (std::size_t k = 0; k < found.size(); ++k) {
+        const std::size_t listed = candidates(i, found);
+        for (std::size_t k = 0; k < listed; ++k) {
           const std::size_t s = slot(i, k);
           const std::uint32_t j = found[k].second;
           neighbour[s] = j;
