@@ -39,6 +39,7 @@ struct ForceScratch {
   std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
   std::vector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
   WorkSplit split;                             // the threads' shares of the blocks
+  ShareClaims claims;                          // and who takes which block of them
   std::array<std::vector<double>*, 6> velocity_buffers() { return {&vx, &vy, &vz, &wx, &wy, &wz}; }
   std::array<std::vector<double>*, 3> position_buffers() { return {&x, &y, &z}; }
 };
@@ -88,8 +89,10 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // the next step's opening kick and drift into a second position buffer. No
 // group waits for another: the threads take contiguous shares of the
 // blocks of groups (each core keeps its share in cache), sized by the time
-// each took on the last calls (WorkSplit: the base's blocks cost more),
-// each block's arithmetic and tally are the same whoever runs it, and
+// each took on the last calls (WorkSplit: the base's blocks cost more);
+// a thread done with its share takes the other's last blocks (ShareClaims:
+// the two cores of a shared machine change speed from call to call); each
+// block's arithmetic and tally are the same whoever runs it, and
 // tallies add in block order.
 // kUniform: every grain has the radius list.uniform_radius() and the mass
 // list.uniform_mass() (the paper's monodisperse grains): constants instead
@@ -133,6 +136,7 @@ class Kernel {
 #pragma omp single
       {
         scratch_.split.prepare(omp_get_num_threads(), blocks);  // the team as it is (then a barrier)
+        scratch_.claims.reset(scratch_.split, omp_get_num_threads());
         if (scratch_.rows.size() < static_cast<std::size_t>(omp_get_num_threads()))
           scratch_.rows.resize(omp_get_num_threads());
         for (std::vector<RowGeometry>& r : scratch_.rows)
@@ -140,15 +144,23 @@ class Kernel {
       }
       const int me = omp_get_thread_num();
       RowGeometry* rows = scratch_.rows[me].data();
-      const double start = omp_get_wtime();
-      for (std::size_t b = scratch_.split.first(me); b < scratch_.split.last(me); ++b) {
+      auto run_block = [&](std::size_t b) {
         LaneTally t;
         std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
         for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G)
           group(G, t, ended, rows);
         scratch_.partial[b] = t.sum();
-      }
-      scratch_.split.record(me, omp_get_wtime() - start);
+      };
+      const double start = omp_get_wtime();
+      std::size_t own = 0;
+      for (std::size_t b; (b = scratch_.claims.take_front(me)) != ShareClaims::kNone; ++own) run_block(b);
+      // The split steers by the time the whole share would have taken.
+      const std::size_t share = scratch_.split.last(me) - scratch_.split.first(me);
+      const double seconds = omp_get_wtime() - start;
+      scratch_.split.record(me, own > 0 ? seconds * static_cast<double>(share) / static_cast<double>(own) : seconds);
+      const int team = omp_get_num_threads();
+      for (int other = 1; other < team; ++other)
+        for (std::size_t b; (b = scratch_.claims.take_back((me + other) % team)) != ShareClaims::kNone;) run_block(b);
     }
     scratch_.split.update();
     if (req_.kick && req_.drift_next) {

@@ -20,7 +20,10 @@
 // computes or the order in which per-unit results are combined, so results
 // stay bitwise independent of it and of the thread count.
 #include <algorithm>
+#include <atomic>
 #include <cstddef>
+#include <cstdint>
+#include <memory>
 #include <vector>
 
 namespace plugflow {
@@ -92,6 +95,50 @@ class WorkSplit {
   std::vector<double> seconds_;
   std::vector<double> target_;
   int calls_ = 0;
+};
+
+// The units of each thread's share of a WorkSplit, claimed one at a time:
+// the owner from the front, and a thread whose own share is done from the
+// back of the others' (the split follows the last calls' times, and the
+// two cores of a shared machine change speed from call to call). As with
+// the split, who runs a unit never changes what it computes.
+class ShareClaims {
+ public:
+  static constexpr std::size_t kNone = ~std::size_t{0};
+
+  // Once per call, before any claim (in a single construct, then a
+  // barrier); allocates only when the team grows.
+  void reset(const WorkSplit& split, int threads) {
+    if (threads > capacity_) {
+      shares_ = std::make_unique<Share[]>(threads);
+      capacity_ = threads;
+    }
+    for (int t = 0; t < threads; ++t)
+      shares_[t].range.store(pack(split.first(t), split.last(t)), std::memory_order_relaxed);
+  }
+  std::size_t take_front(int t) { return take(t, true); }
+  std::size_t take_back(int t) { return take(t, false); }
+
+ private:
+  struct alignas(64) Share {
+    std::atomic<std::uint64_t> range{0};  // front in the low 32 bits, back (one past) in the high
+  };
+  static std::uint64_t pack(std::size_t front, std::size_t back) {
+    return static_cast<std::uint64_t>(front) | static_cast<std::uint64_t>(back) << 32;
+  }
+  std::size_t take(int t, bool front_end) {
+    std::atomic<std::uint64_t>& range = shares_[t].range;
+    std::uint64_t now = range.load(std::memory_order_relaxed);
+    for (;;) {
+      const std::size_t front = now & 0xffffffffu, back = now >> 32;
+      if (front >= back) return kNone;
+      const std::uint64_t next = front_end ? pack(front + 1, back) : pack(front, back - 1);
+      if (range.compare_exchange_weak(now, next, std::memory_order_acq_rel, std::memory_order_relaxed))
+        return front_end ? front : back - 1;
+    }
+  }
+  std::unique_ptr<Share[]> shares_;
+  int capacity_ = 0;
 };
 
 }  // namespace plugflow

@@ -1,6 +1,9 @@
 // The threads' shares of the force kernel's blocks follow measured time.
 #include <doctest/doctest.h>
 
+#include <omp.h>
+
+#include <algorithm>
 #include <vector>
 
 #include "engine/work_split.hpp"
@@ -88,4 +91,39 @@ TEST_CASE("work split: one thread takes everything; an idle thread's empty share
   run_calls(split, 2, spike, 40 * WorkSplit::kWindow);
   check_partition(split, 2, 10);
   CHECK(split.first(1) >= 8);
+}
+
+TEST_CASE("share claims: every unit taken exactly once, owners from the front, helpers from the back") {
+  WorkSplit split;
+  split.prepare(2, 100);
+  ShareClaims claims;
+  claims.reset(split, 2);
+  // One thread alone: its own share in order, then the other's from the back.
+  std::vector<std::size_t> order;
+  for (std::size_t u; (u = claims.take_front(0)) != ShareClaims::kNone;) order.push_back(u);
+  for (std::size_t u; (u = claims.take_back(1)) != ShareClaims::kNone;) order.push_back(u);
+  REQUIRE(order.size() == 100);
+  for (std::size_t k = 0; k < 50; ++k) CHECK(order[k] == k);
+  for (std::size_t k = 50; k < 100; ++k) CHECK(order[k] == 149 - k);
+  CHECK(claims.take_front(1) == ShareClaims::kNone);
+
+  // Two threads racing on both shares, many times over: no unit lost or taken twice.
+  for (int round = 0; round < 200; ++round) {
+    split.prepare(2, 2000);
+    claims.reset(split, 2);
+    std::vector<int> taken(2000, 0);
+#pragma omp parallel num_threads(2)
+    {
+      const int me = omp_get_thread_num(), other = 1 - me;
+      for (std::size_t u; (u = claims.take_front(me)) != ShareClaims::kNone;) {
+#pragma omp atomic
+        ++taken[u];
+      }
+      for (std::size_t u; (u = claims.take_back(other)) != ShareClaims::kNone;) {
+#pragma omp atomic
+        ++taken[u];
+      }
+    }
+    CHECK(std::count(taken.begin(), taken.end(), 1) == 2000);
+  }
 }
