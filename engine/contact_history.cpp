@@ -3,6 +3,10 @@
 #include <algorithm>
 #include <tuple>
 
+#if defined(_OPENMP)
+#include <parallel/algorithm>
+#endif
+
 namespace plugflow {
 
 namespace {
@@ -16,7 +20,14 @@ struct IdALess {
 }  // namespace
 
 ContactTable::ContactTable(std::vector<ContactRecord> records) : records_(std::move(records)) {
+  // The keys are unique, so any sort gives the same table; libstdc++'s
+  // parallel one (with OpenMP) takes a list build's share of it off the
+  // serial path.
+#if defined(_OPENMP)
+  __gnu_parallel::sort(records_.begin(), records_.end(), key_less);
+#else
   std::sort(records_.begin(), records_.end(), key_less);
+#endif
 }
 
 std::pair<std::size_t, std::size_t> ContactTable::range_of(std::int64_t id_a) const {

@@ -309,9 +309,27 @@ std::size_t NeighbourList::held_count() const {
 }
 
 std::vector<ContactRecord> NeighbourList::held_records(const GrainStore& grains) const {
-  std::vector<ContactRecord> records;
-  records.reserve(held_count());  // exactly: 56 B per contact, no growth slack
-  for_each_held(grains, [&](const ContactRecord& r) { records.push_back(r); });
+  // In store order, as for_each_held: each block of grains counts its
+  // contacts, then writes them from its offset (in parallel: a list build
+  // takes this on every rebuild).
+  const std::size_t n = count.size();
+  constexpr std::size_t kBlock = 1024;
+  const std::size_t blocks = (n + kBlock - 1) / kBlock;
+  std::vector<std::size_t> offset(blocks + 1, 0);
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+  for (std::size_t b = 0; b < blocks; ++b) {
+    std::size_t held = 0;
+    for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i)
+      for (std::size_t k = 0; k < count[i]; ++k) held += holds(slot(i, k)) ? 1 : 0;
+    offset[b + 1] = held;
+  }
+  for (std::size_t b = 0; b < blocks; ++b) offset[b + 1] += offset[b];
+  std::vector<ContactRecord> records(offset[blocks]);  // exactly: 56 B per contact, no growth slack
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+  for (std::size_t b = 0; b < blocks; ++b) {
+    std::size_t at = offset[b];
+    for_each_held(grains, b * kBlock, std::min(n, (b + 1) * kBlock), [&](const ContactRecord& r) { records[at++] = r; });
+  }
   return records;
 }
 

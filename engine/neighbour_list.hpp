@@ -89,6 +89,8 @@ class NeighbourList {
   std::vector<ContactRecord> held_records(const GrainStore& grains) const;
   template <class F>
   void for_each_held(const GrainStore& grains, F&& f) const;
+  template <class F>  // those of grains first .. last - 1
+  void for_each_held(const GrainStore& grains, std::size_t first, std::size_t last, F&& f) const;
   std::size_t held_count() const;
 
   std::int64_t builds() const { return builds_; }
@@ -145,7 +147,12 @@ class NeighbourList {
 
 template <class F>
 void NeighbourList::for_each_held(const GrainStore& grains, F&& f) const {
-  for (std::size_t i = 0; i < count.size(); ++i) {
+  for_each_held(grains, 0, count.size(), f);
+}
+
+template <class F>
+void NeighbourList::for_each_held(const GrainStore& grains, std::size_t first, std::size_t last, F&& f) const {
+  for (std::size_t i = first; i < last; ++i) {
     for (std::size_t k = 0; k < count[i]; ++k) {
       const std::size_t s = slot(i, k);
       if (!holds(s)) continue;
