@@ -124,7 +124,7 @@ class Kernel {
       for (std::size_t b = 0; b < blocks; ++b) scratch_.ended[b].clear();
     }
     if (req_.moved < 0.0) list_.forget_clearances();
-    else list_.travel += req_.moved;
+    else list_.travel += 2.0 * req_.moved;  // a pair's gap shrinks by at most both grains' moves
     std::size_t deepest = 1;
     for (std::size_t G = 0; G < groups; ++G) deepest = std::max(deepest, list_.depth(G));
     if (req_.kick)

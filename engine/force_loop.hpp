@@ -43,10 +43,11 @@ struct ForceRequest {
   // grains overlap; true: while the pair is inside the cohesive well (same
   // as overlap in a scene without cohesion).
   bool cohesive_contacts = false;
-  // How far any grain may have moved since the previous evaluation on this
-  // list, other than by that evaluation's own drift (drift_next), which the
-  // kernel counts itself: 0 right after such an evaluation (Simulation::
-  // advance); negative: unknown, every slot row is looked at
+  // How far any grain may have moved (the longest distance) since the
+  // previous evaluation on this list, other than by that evaluation's own
+  // drift (drift_next), which the kernel counts itself: 0 right after such
+  // an evaluation (Simulation::advance); negative: unknown, every slot row
+  // is looked at
   // (NeighbourList::clear_until). Rows that are skipped hold no contact
   // and none can begin in them, so the result is the same either way.
   double moved = -1.0;
