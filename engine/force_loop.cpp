@@ -125,8 +125,7 @@ class Kernel {
     }
     if (req_.moved < 0.0) list_.forget_clearances();
     else list_.travel += 2.0 * req_.moved;  // a pair's gap shrinks by at most both grains' moves
-    std::size_t deepest = 1;
-    for (std::size_t G = 0; G < groups; ++G) deepest = std::max(deepest, list_.depth(G));
+    const std::size_t deepest = std::max<std::size_t>(1, list_.max_depth());
     if (req_.kick)
       for (std::vector<double>* v : scratch_.velocity_buffers()) v->resize(n);
     if (req_.kick && req_.drift_next)

@@ -47,9 +47,9 @@ struct ForceRequest {
   // previous evaluation on this list, other than by that evaluation's own
   // drift (drift_next), which the kernel counts itself: 0 right after such
   // an evaluation (Simulation::advance); negative: unknown, every slot row
-  // is looked at
-  // (NeighbourList::clear_until). Rows that are skipped hold no contact
-  // and none can begin in them, so the result is the same either way.
+  // is looked at (NeighbourList::clear_until). Rows that are skipped hold
+  // no contact and none can begin in them, so the result is the same
+  // either way.
   double moved = -1.0;
 };
 

@@ -216,10 +216,12 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
   // The counts are in; lay out the groups, then fill them.
   const std::size_t group_count = (n + kGroupSize - 1) / kGroupSize;
   group_offset.assign(group_count + 1, 0);
+  max_depth_ = 0;
   for (std::size_t G = 0; G < group_count; ++G) {
     std::uint32_t deepest = 0;
     for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) deepest = std::max(deepest, count[i]);
     group_offset[G + 1] = group_offset[G] + kGroupSize * deepest;
+    max_depth_ = std::max<std::size_t>(max_depth_, deepest);
   }
   const std::size_t slots = group_offset[group_count];
   neighbour.assign(slots, 0);
@@ -301,9 +303,9 @@ std::size_t NeighbourList::slot_count() const {
   return total;
 }
 
-std::size_t NeighbourList::held_count() const {
+std::size_t NeighbourList::held_count(std::size_t first, std::size_t last) const {
   std::size_t held = 0;
-  for (std::size_t i = 0; i < count.size(); ++i)
+  for (std::size_t i = first; i < last; ++i)
     for (std::size_t k = 0; k < count[i]; ++k) held += holds(slot(i, k)) ? 1 : 0;
   return held;
 }
@@ -317,12 +319,7 @@ std::vector<ContactRecord> NeighbourList::held_records(const GrainStore& grains)
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
   std::vector<std::size_t> offset(blocks + 1, 0);
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
-  for (std::size_t b = 0; b < blocks; ++b) {
-    std::size_t held = 0;
-    for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i)
-      for (std::size_t k = 0; k < count[i]; ++k) held += holds(slot(i, k)) ? 1 : 0;
-    offset[b + 1] = held;
-  }
+  for (std::size_t b = 0; b < blocks; ++b) offset[b + 1] = held_count(b * kBlock, std::min(n, (b + 1) * kBlock));
   for (std::size_t b = 0; b < blocks; ++b) offset[b + 1] += offset[b];
   std::vector<ContactRecord> records(offset[blocks]);  // exactly: 56 B per contact, no growth slack
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())

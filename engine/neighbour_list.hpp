@@ -91,12 +91,14 @@ class NeighbourList {
   void for_each_held(const GrainStore& grains, F&& f) const;
   template <class F>  // those of grains first .. last - 1
   void for_each_held(const GrainStore& grains, std::size_t first, std::size_t last, F&& f) const;
-  std::size_t held_count() const;
+  std::size_t held_count() const { return held_count(0, count.size()); }
+  std::size_t held_count(std::size_t first, std::size_t last) const;  // of grains first .. last - 1
 
   std::int64_t builds() const { return builds_; }
   void set_builds(std::int64_t n) { builds_ = n; }
   std::size_t groups() const { return group_offset.empty() ? 0 : group_offset.size() - 1; }
   std::size_t depth(std::size_t group) const { return (group_offset[group + 1] - group_offset[group]) / kGroupSize; }
+  std::size_t max_depth() const { return max_depth_; }  // of the deepest group
   std::size_t slot(std::size_t i, std::size_t k) const {
     return group_offset[i / kGroupSize] + k * kGroupSize + i % kGroupSize;
   }
@@ -126,6 +128,7 @@ class NeighbourList {
   double uniform_radius_ = 0.0;
   double uniform_mass_ = 0.0;
   double min_radius_ = 0.0;
+  std::size_t max_depth_ = 0;
 
  public:
   // Rows the force kernel need not look at (ForceRequest::moved): `travel`
