@@ -1,6 +1,7 @@
 add_library(plugflow_engine
   grain_store.cpp
   neighbour_list.cpp
+  flow_reference.cpp
   contact_history.cpp
   force_loop.cpp
   integrator.cpp

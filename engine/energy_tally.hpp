@@ -21,6 +21,11 @@ struct EnergyTally {
   bool beyond_skin = false;  // with ForceRequest::drift_next: the drift took a grain beyond skin / 2
   double max_drift = 0;      // with ForceRequest::drift_next: the longest drift of a grain
   std::int64_t rows_skipped = 0;  // slot rows not looked at: nothing can touch there (NeighbourList::clear_until)
+  // With ForceRequest::drift_next, against the list's FlowReference: the
+  // largest |x - x_built - t V(z_built)| after the drift (t: the time since
+  // the build) and the largest |drift - dt V(z_built)|.
+  double max_shift_off = 0;
+  double max_drift_off = 0;
 
   void add(const EnergyTally& o) {
     work_gravity += o.work_gravity;
@@ -38,6 +43,8 @@ struct EnergyTally {
     beyond_skin = beyond_skin || o.beyond_skin;
     max_drift = std::max(max_drift, o.max_drift);
     rows_skipped += o.rows_skipped;
+    max_shift_off = std::max(max_shift_off, o.max_shift_off);
+    max_drift_off = std::max(max_drift_off, o.max_drift_off);
   }
   double work_total() const {
     return work_gravity + work_normal_spring + work_normal_damping + work_tangential + work_cohesion;

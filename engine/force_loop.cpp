@@ -130,6 +130,7 @@ class Kernel {
       for (std::vector<double>* v : scratch_.velocity_buffers()) v->resize(n);
     if (req_.kick && req_.drift_next)
       for (std::vector<double>* v : scratch_.position_buffers()) v->resize(n);
+    drift_time_ = static_cast<double>(list_.flow.drifts + 1) * req_.dt;  // after this evaluation's drift
 #pragma omp parallel if (n > parallel_threshold())
     {
 #pragma omp single
@@ -177,9 +178,13 @@ class Kernel {
     }
     EnergyTally total;
     for (const EnergyTally& p : scratch_.partial) total.add(p);
-    // Each pair's separation shrank by at most the drift of both grains
-    // (the margin: the drift's own round-off, far below it).
-    if (req_.kick && req_.drift_next) list_.travel += 2.0 * total.max_drift * (1.0 + 1e-12);
+    // Each listed pair's separation shrank by at most the drift of both
+    // grains (the margin: the drift's own round-off, far below it), or by
+    // the bound against the mean flow (FlowReference), whichever is less.
+    if (req_.kick && req_.drift_next) {
+      list_.travel += std::min(2.0 * total.max_drift * (1.0 + 1e-12), list_.flow.spread(total.max_drift_off, req_.dt));
+      ++list_.flow.drifts;
+    }
     if (req_.ended)
       for (std::size_t b = 0; b < blocks; ++b)
         req_.ended->insert(req_.ended->end(), scratch_.ended[b].begin(), scratch_.ended[b].end());
@@ -191,6 +196,12 @@ class Kernel {
   static V lanes(const double* p, std::size_t i0, std::size_t valid, double fill) {
     if (valid == simd8::kLanes) return simd8::load(p + i0);
     V v = simd8::broadcast(fill);
+    for (std::size_t l = 0; l < valid; ++l) v[l] = p[i0 + l];
+    return v;
+  }
+  static V lanes(const float* p, std::size_t i0, std::size_t valid) {  // as doubles; 0 past the end
+    if (valid == simd8::kLanes) return simd8::load_widened(p + i0);
+    V v{};
     for (std::size_t l = 0; l < valid; ++l) v[l] = p[i0 + l];
     return v;
   }
@@ -277,7 +288,7 @@ class Kernel {
     V work_gravity{}, work_spring{}, work_damp{}, work_coh{}, work_tan{}, pending{}, telescoping{};
     V max_overlap{}, e_spring{}, e_tangential{}, e_cohesion{};
     M contacts{};
-    V max_drift_sq{};
+    V max_drift_sq{}, max_shift_off_sq{}, max_drift_off_sq{};
     std::int64_t rows_skipped = 0;
     bool beyond_skin = false;
     EnergyTally sum() const {
@@ -299,6 +310,13 @@ class Kernel {
       double drift_sq = 0.0;
       for (int l = 0; l < simd8::kLanes; ++l) drift_sq = std::max(drift_sq, max_drift_sq[l]);
       t.max_drift = std::sqrt(drift_sq);
+      double shift_off_sq = 0.0, drift_off_sq = 0.0;
+      for (int l = 0; l < simd8::kLanes; ++l) {
+        shift_off_sq = std::max(shift_off_sq, max_shift_off_sq[l]);
+        drift_off_sq = std::max(drift_off_sq, max_drift_off_sq[l]);
+      }
+      t.max_shift_off = std::sqrt(shift_off_sq);
+      t.max_drift_off = std::sqrt(drift_off_sq);
       return t;
     }
   };
@@ -545,6 +563,15 @@ class Kernel {
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
         const V mx = x1 - xi, my = y1 - yi, mz = z1 - zi;  // exact: x1 and xi are close
         t.max_drift_sq = simd8::max(t.max_drift_sq, mx * mx + my * my + mz * mz);
+        // Against the list's mean flow (FlowReference; frozen grains too:
+        // they stay where they were built, and V need not vanish there).
+        const FlowReference& flow = list.flow;
+        const V ux = lanes(flow.grain_vx.data(), i0, valid), uy = lanes(flow.grain_vy.data(), i0, valid),
+                uz = lanes(flow.grain_vz.data(), i0, valid);
+        const V ox = dx - drift_time_ * ux, oy = dy - drift_time_ * uy, oz = dz - drift_time_ * uz;
+        t.max_shift_off_sq = simd8::max(t.max_shift_off_sq, ox * ox + oy * oy + oz * oz);
+        const V ex = mx - dt * ux, ey = my - dt * uy, ez = mz - dt * uz;
+        t.max_drift_off_sq = simd8::max(t.max_drift_off_sq, ex * ex + ey * ey + ez * ez);
       }
       put3(scratch_.vx, scratch_.vy, scratch_.vz, i0, valid, nvx, nvy, nvz);
       put3(scratch_.wx, scratch_.wy, scratch_.wz, i0, valid, nwx, nwy, nwz);
@@ -581,6 +608,7 @@ class Kernel {
   Cohesion cohesion_{};
   double reach_;
   double uniform_radius_;
+  double drift_time_ = 0.0;  // with drift_next: the time since the list's build after the drift
   V mass_alone_, mass_pair_;  // kUniform: the effective mass against a frozen grain and a mobile one
   Inertia uniform_inertia_;   // kUniform
 };

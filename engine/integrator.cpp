@@ -43,7 +43,7 @@ struct Motion {
 
 }  // namespace
 
-bool kick_and_drift(GrainStore& g, double dt, double skin) {
+DriftExtent kick_and_drift(GrainStore& g, FlowReference& flow, double dt, double skin) {
   const std::size_t n = g.size();
   const Motion m(g);
   double* __restrict x = m.x;
@@ -67,10 +67,20 @@ bool kick_and_drift(GrainStore& g, double dt, double skin) {
   const double* __restrict y_built = g.y_built.data();
   const double* __restrict z_built = g.z_built.data();
   const std::uint8_t* __restrict frozen = m.frozen;
+  const float* __restrict ux = flow.grain_vx.data();
+  const float* __restrict uy = flow.grain_vy.data();
+  const float* __restrict uz = flow.grain_vz.data();
+  const double time = static_cast<double>(flow.drifts + 1) * dt;  // since the build, after this drift
   int exceeded = 0;
-#pragma omp parallel for simd schedule(static) reduction(| : exceeded) if (n > parallel_threshold())
+  double off_sq = 0.0;
+#pragma omp parallel for simd schedule(static) reduction(| : exceeded) reduction(max : off_sq) \
+    if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
-    if (frozen[i]) continue;
+    if (frozen[i]) {  // where it was built; V need not vanish there
+      const double ox = time * ux[i], oy = time * uy[i], oz = time * uz[i];
+      off_sq = std::max(off_sq, ox * ox + oy * oy + oz * oz);
+      continue;
+    }
     const double kick_m = half_kick_per_force(dt, mass[i]);
     vx[i] = std::fma(kick_m, fx[i], vx[i]);
     vy[i] = std::fma(kick_m, fy[i], vy[i]);
@@ -82,9 +92,13 @@ bool kick_and_drift(GrainStore& g, double dt, double skin) {
     wx[i] = std::fma(kick_i, tx[i], wx[i]);
     wy[i] = std::fma(kick_i, ty[i], wy[i]);
     wz[i] = std::fma(kick_i, tz[i], wz[i]);
-    exceeded |= beyond_skin(x[i] - x_built[i], y[i] - y_built[i], z[i] - z_built[i], skin) ? 1 : 0;
+    const double dx = x[i] - x_built[i], dy = y[i] - y_built[i], dz = z[i] - z_built[i];
+    exceeded |= beyond_skin(dx, dy, dz, skin) ? 1 : 0;
+    const double ox = dx - time * ux[i], oy = dy - time * uy[i], oz = dz - time * uz[i];
+    off_sq = std::max(off_sq, ox * ox + oy * oy + oz * oz);
   }
-  return exceeded != 0;
+  ++flow.drifts;
+  return {exceeded != 0, std::sqrt(off_sq)};
 }
 
 KineticEnergy kinetic_energy(const GrainStore& g) {

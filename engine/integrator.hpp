@@ -1,6 +1,7 @@
 #pragma once
 // Velocity Verlet for translation and rotation (SPEC 3), moment of inertia
 // 0.4 m R^2. Frozen grains are never integrated.
+#include "engine/flow_reference.hpp"
 #include "engine/grain_store.hpp"
 #include "engine/simd8.hpp"
 
@@ -20,14 +21,20 @@ T half_kick_per_torque(double dt, T mass, T radius) {
   return 0.5 * dt / kInertiaFactor / (radius * radius * mass);
 }
 
-// Half kick of v and w with the current forces, then drift of x. Returns
-// true if some grain is now more than skin / 2 from where it was at the last
-// neighbour-list build: the list must be rebuilt (checked in the same pass).
+// How far the grains are from where the list was built, after a drift
+// (both bounds of FlowReference; Simulation rebuilds when both fail).
+struct DriftExtent {
+  bool beyond_skin = false;   // some grain is more than skin / 2 from its build position
+  double max_shift_off = 0.0;  // the largest |x - x_built - t V(z_built)| (t: the time since the build)
+};
+
+// Half kick of v and w with the current forces, then drift of x; counts
+// the step in flow.drifts and measures the DriftExtent in the same pass.
 // The closing half kick is taken by the force loop (ForceRequest::kick).
 // Written with explicit FMAs: the force kernel takes the same kick and drift
 // for the next step in its own pass (ForceRequest::drift_next) and the two
 // must agree bit for bit.
-bool kick_and_drift(GrainStore& grains, double dt, double skin);
+DriftExtent kick_and_drift(GrainStore& grains, FlowReference& flow, double dt, double skin);
 // The rebuild criterion |x - x_built|^2 > (skin / 2)^2, on doubles or simd8::V.
 template <class T>
 auto beyond_skin(T dx, T dy, T dz, double skin) {

@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <stdexcept>
+#include <type_traits>
 
 namespace plugflow {
 
@@ -143,6 +145,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
   grid.build(grains, box, cell_size(grains, reach, skin));
   count_neighbours(grains, box, grid, reach, skin, nullptr);
   lay_out_and_fill(grains, box, grid, reach, skin, history);
+  flow.reset(grains.size(), cell_size(grains, reach, skin));
 }
 
 void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
@@ -167,6 +170,7 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   for (auto* v : {&counted, &in_reach}) std::vector<std::uint32_t>().swap(*v);  // not kept through the fill
   std::vector<std::size_t>().swap(order);
   lay_out_and_fill(grains, box, grid, reach, skin, history);
+  flow.reset(n, cell_size(grains, reach, skin));
 }
 
 double NeighbourList::cell_size(const GrainStore& grains, double reach, double skin) {
@@ -295,6 +299,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
     }
   }
   ++builds_;
+  reordered_ = false;
 }
 
 std::size_t NeighbourList::slot_count() const {
@@ -349,6 +354,117 @@ std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& bo
     return key[a] != key[b] ? key[a] < key[b] : grains.id[a] < grains.id[b];
   });
   return order;
+}
+
+void NeighbourList::reorder(const GrainStore& grains, const Box& box) {
+  const std::size_t n = count.size();
+  const bool with_meff = !meff.empty();
+#pragma omp parallel if (n > parallel_threshold())
+  {
+    struct Slot {
+      double rsq;
+      std::int64_t id;
+      std::uint32_t j;
+      double ux, uy, uz, meff, begin_height;
+      std::int64_t begin_step;
+      std::uint8_t flags;
+    };
+    Slot on_stack[64];  // a step allocates nothing (more slots than that: only with very unequal sizes)
+    std::vector<Slot> spill;
+#pragma omp for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t listed = count[i];
+      if (listed < 2) continue;
+      if (listed > 64 && spill.size() < listed) spill.resize(listed);
+      Slot* slots = listed <= 64 ? on_stack : spill.data();
+      for (std::size_t k = 0; k < listed; ++k) {
+        const std::size_t s = slot(i, k);
+        const std::uint32_t j = neighbour[s];
+        const double dx = near_image(grains.x[i] - grains.x[j], box.lx);
+        const double dy = near_image(grains.y[i] - grains.y[j], box.ly);
+        const double dz = grains.z[i] - grains.z[j];
+        slots[k] = {dx * dx + dy * dy + dz * dz, grains.id[j], j, ux[s], uy[s], uz[s],
+                    with_meff ? meff[s] : 0.0, track_begins ? begin_height[s] : 0.0,
+                    track_begins ? begin_step[s] : -1, flags[s]};
+      }
+      std::sort(slots, slots + listed,
+                [](const Slot& a, const Slot& b) { return a.rsq != b.rsq ? a.rsq < b.rsq : a.id < b.id; });
+      for (std::size_t k = 0; k < listed; ++k) {
+        const std::size_t s = slot(i, k);
+        const Slot& t = slots[k];
+        neighbour[s] = t.j;
+        ux[s] = t.ux;
+        uy[s] = t.uy;
+        uz[s] = t.uz;
+        if (with_meff) meff[s] = t.meff;
+        if (track_begins) {
+          begin_height[s] = t.begin_height;
+          begin_step[s] = t.begin_step;
+        }
+        flags[s] = t.flags;
+      }
+    }
+  }
+  forget_clearances();
+  reordered_ = true;
+}
+
+std::vector<std::uint32_t> NeighbourList::slot_order() const {
+  std::vector<std::uint32_t> order;
+  if (!reordered_) return order;
+  order.reserve(slot_count());
+  for (std::size_t i = 0; i < count.size(); ++i)
+    for (std::size_t k = 0; k < count[i]; ++k) order.push_back(neighbour[slot(i, k)]);
+  return order;
+}
+
+void NeighbourList::restore_order(const std::vector<std::uint32_t>& order) {
+  if (order.empty()) return;
+  if (order.size() != slot_count()) throw std::invalid_argument("NeighbourList::restore_order: another list's order");
+  std::vector<std::size_t> first(count.size() + 1, 0);  // grain i's partners: order[first[i] .. first[i + 1])
+  for (std::size_t i = 0; i < count.size(); ++i) first[i + 1] = first[i] + count[i];
+  const bool with_meff = !meff.empty();
+  bool mismatch = false;
+#pragma omp parallel if (count.size() > parallel_threshold())
+  {
+    std::vector<std::size_t> from;
+    bool bad = false;
+#pragma omp for schedule(static)
+    for (std::size_t i = 0; i < count.size(); ++i) {
+      const std::size_t listed = count[i];
+      from.assign(listed, listed);
+      for (std::size_t k = 0; k < listed; ++k)  // a few slots: a scan each
+        for (std::size_t m = 0; m < listed; ++m)
+          if (neighbour[slot(i, m)] == order[first[i] + k]) from[k] = m;
+      if (std::count(from.begin(), from.end(), listed) != 0) bad = true;
+      if (bad) continue;
+      auto permute = [&](auto& field) {
+        using T = std::decay_t<decltype(field[0])>;
+        T held[64];
+        std::vector<T> spill;
+        T* copy = listed <= 64 ? held : (spill.resize(listed), spill.data());
+        for (std::size_t k = 0; k < listed; ++k) copy[k] = field[slot(i, from[k])];
+        for (std::size_t k = 0; k < listed; ++k) field[slot(i, k)] = copy[k];
+      };
+      permute(neighbour);
+      permute(ux);
+      permute(uy);
+      permute(uz);
+      permute(flags);
+      if (with_meff) permute(meff);
+      if (track_begins) {
+        permute(begin_step);
+        permute(begin_height);
+      }
+    }
+    if (bad) {
+#pragma omp atomic write
+      mismatch = true;
+    }
+  }
+  if (mismatch) throw std::invalid_argument("NeighbourList::restore_order: another list's order");
+  forget_clearances();
+  reordered_ = true;
 }
 
 }  // namespace plugflow

@@ -7,6 +7,7 @@
 
 #include "engine/box.hpp"
 #include "engine/contact_history.hpp"
+#include "engine/flow_reference.hpp"
 #include "engine/grain_store.hpp"
 
 namespace plugflow {
@@ -78,6 +79,15 @@ class NeighbourList {
   void build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
                       const ContactTable& history);
   static constexpr std::size_t kBalanceWindow = 256;
+  // Puts each grain's slots nearest first now (ties by id), as a build
+  // would order them, without searching for new neighbours: a list that
+  // lives long (FlowReference) keeps its touching slots in its first rows.
+  void reorder(const GrainStore& grains, const Box& box);
+  // Each grain's partners in slot order, grain after grain, if the list was
+  // reordered since its build (else empty: the build's order); and, on a
+  // list built from the same positions, that order again (a restart).
+  std::vector<std::uint32_t> slot_order() const;
+  void restore_order(const std::vector<std::uint32_t>& order);
   // The cell size of the list's grid (and of cell_sort_order): the largest
   // diameter plus the reach and the skin.
   static double cell_size(const GrainStore& grains, double reach, double skin);
@@ -125,6 +135,7 @@ class NeighbourList {
   bool holds(std::size_t s) const { return (flags[s] & kSpeaks) && (flags[s] & kEngaged); }
 
   std::int64_t builds_ = 0;
+  bool reordered_ = false;  // since the build
   double uniform_radius_ = 0.0;
   double uniform_mass_ = 0.0;
   double min_radius_ = 0.0;
@@ -142,6 +153,10 @@ class NeighbourList {
   // forget them all.
   std::vector<double> clear_until;  // per row
   double travel = 0.0;
+  // The mean flow the list's validity and its rows' clearances are
+  // measured against (FlowReference): V = 0 after a build, until the
+  // caller fits it (Simulation::rebuild) or restores it (a restart).
+  FlowReference flow;
   void forget_clearances() {
     clear_until.assign(neighbour.size() / kGroupSize, -1.0);
     travel = 0.0;

@@ -33,6 +33,7 @@ struct Scene {
   // [neighbour]
   double skin = 0.1;
   int sort_every = 10;
+  bool follow_flow = true;  // the list lives while grains move with the mean flow (FlowReference)
   // [run]
   double dt = 1e-4;
   std::int64_t steps = 0;  // flow steps after the tilt

@@ -11,6 +11,7 @@ SimulationSettings settings_for(const Scene& scene) {
   s.angle_deg = scene.angle_deg;
   s.skin = scene.skin;
   s.sort_every_builds = scene.sort_every;
+  s.list_follows_flow = scene.follow_flow;
   s.log_contacts = scene.contacts_log;
   s.cohesive_contacts = scene.contacts_definition == "cohesive";
   return s;

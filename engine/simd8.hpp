@@ -23,6 +23,7 @@ using V = double __attribute__((vector_size(64)));          // 8 doubles
 using M = std::int64_t __attribute__((vector_size(64)));    // 8 lane masks: -1 true, 0 false (or 8 int64)
 using I = std::uint32_t __attribute__((vector_size(32)));   // 8 indices
 using U8 = std::uint8_t __attribute__((vector_size(8)));    // 8 flags
+using F = float __attribute__((vector_size(32)));           // 8 floats
 
 inline V broadcast(double x) { return V{} + x; }
 inline V load(const double* p) {
@@ -41,6 +42,11 @@ inline I load(const std::uint32_t* p) {
   I v;
   std::memcpy(&v, p, sizeof v);
   return v;
+}
+inline V load_widened(const float* p) {  // 8 floats as doubles (exact)
+  F v;
+  std::memcpy(&v, p, sizeof v);
+  return __builtin_convertvector(v, V);
 }
 inline U8 load8(const std::uint8_t* p) {
   U8 v;

@@ -48,6 +48,22 @@ void Simulation::rebuild() {
   grains.x_built = grains.x;
   grains.y_built = grains.y;
   grains.z_built = grains.z;
+  if (settings.list_follows_flow) list.flow.fit(grains, list.flow.pair_reach);  // layers as thick as the list's cells
+}
+
+bool Simulation::list_expired(const DriftExtent& extent) {
+  if (!extent.beyond_skin || !settings.list_follows_flow) return extent.beyond_skin;
+  FlowReference& flow = list.flow;
+  if (!(flow.spread(extent.max_shift_off, static_cast<double>(flow.drifts) * settings.dt) <= settings.skin))
+    return true;
+  // The list lives on; the grains have moved as far as the plain bound
+  // allows: the list is put nearest first now and then every as many steps.
+  if (flow.reorder_every == 0) flow.reorder_every = flow.next_reorder = flow.drifts;
+  if (flow.drifts >= flow.next_reorder) {
+    reorder_due_ = true;
+    flow.next_reorder += flow.reorder_every;
+  }
+  return false;
 }
 
 void Simulation::setup() {
@@ -61,7 +77,8 @@ void Simulation::setup() {
   last_measured = tally;
 }
 
-void Simulation::restore_list(const ContactTable& history) {
+void Simulation::restore_list(const ContactTable& history, const FlowReference& flow,
+                              const std::vector<std::uint32_t>& slot_order) {
   // The list is rebuilt around the positions of the last build, so it and the
   // rebuild schedule are exactly what the uninterrupted run had.
   std::vector<double> x = grains.x, y = grains.y, z = grains.z;
@@ -72,6 +89,11 @@ void Simulation::restore_list(const ContactTable& history) {
   list.track_begins = settings.log_contacts;
   list.build(grains, box, interaction_reach(), settings.skin, history);
   list.set_builds(builds);
+  list.restore_order(slot_order);
+  const double pair_reach = list.flow.pair_reach;
+  list.flow = flow;
+  list.flow.pair_reach = pair_reach;
+  list.flow.assign(grains);
   grains.x = std::move(x);
   grains.y = std::move(y);
   grains.z = std::move(z);
@@ -79,10 +101,13 @@ void Simulation::restore_list(const ContactTable& history) {
 
 void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_next) {
   const bool drift_pending = ahead_;  // the previous evaluation took this step's drift
-  const bool moved_far = ahead_ ? ahead_beyond_skin_ : kick_and_drift(grains, settings.dt, settings.skin);
+  const bool moved_far =
+      ahead_ ? ahead_expired_ : list_expired(kick_and_drift(grains, list.flow, settings.dt, settings.skin));
   ahead_ = false;
   ++step;
   if (moved_far) rebuild();
+  else if (reorder_due_) list.reorder(grains, box);
+  reorder_due_ = false;
   ForceRequest r = request(true, measure, virial);
   r.kick = true;
   r.drift_next = drift_next;
@@ -90,7 +115,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   r.moved = moved_far || !drift_pending ? -1.0 : 0.0;  // kick_and_drift's motion is not counted
   const EnergyTally tally = compute_forces(grains, list, box, params, r);
   ahead_ = drift_next;
-  ahead_beyond_skin_ = tally.beyond_skin;
+  ahead_expired_ = drift_next && list_expired({tally.beyond_skin, tally.max_shift_off});
   check_health(tally);
   account(tally);
   if (measure) last_measured = tally;

@@ -13,6 +13,7 @@
 #include "engine/energy_tally.hpp"
 #include "engine/force_loop.hpp"
 #include "engine/grain_store.hpp"
+#include "engine/integrator.hpp"
 #include "engine/neighbour_list.hpp"
 
 namespace plugflow {
@@ -36,6 +37,10 @@ struct SimulationSettings {
   // 0); true: inside the cohesive well (delta > -ell * cutoff), the
   // tangential spring still only while delta > 0.
   bool cohesive_contacts = false;
+  // The list is rebuilt when grains have moved relative to the mean flow
+  // of its build, not relative to the box (FlowReference); false: the
+  // plain criterion, every grain within skin / 2 of its build position.
+  bool list_follows_flow = true;
 };
 
 // Cumulative energy budget (SPEC 3): KE - KE0 = W - pending + T - T0 to round-off.
@@ -79,8 +84,11 @@ class Simulation {
   // Builds the list and evaluates the forces before the first step
   // (history not advanced). Call once on a fresh state.
   void setup();
-  // Rebuilds the list from saved state without evaluating forces (resume).
-  void restore_list(const ContactTable& history);
+  // Rebuilds the list from saved state without evaluating forces (resume):
+  // around x_built, with the saved history, mean flow and slot order
+  // (NeighbourList::slot_order; empty: as built).
+  void restore_list(const ContactTable& history, const FlowReference& flow,
+                    const std::vector<std::uint32_t>& slot_order);
   // One velocity-Verlet step; measure = also potential energies and contacts.
   // drift_next: also take the next step's opening half kick and drift in
   // the same pass over the grains (one pass less over memory). The store
@@ -114,7 +122,11 @@ class Simulation {
  private:
   void rebuild();
   bool ahead_ = false;
-  bool ahead_beyond_skin_ = false;  // with ahead_: the drift left the skin, rebuild first
+  bool ahead_expired_ = false;  // with ahead_: the drift took the list past its bounds, rebuild first
+  // After a drift: can a pair that is not in the list touch? (FlowReference:
+  // both the plain skin bound and the mean-flow one fail.)
+  bool list_expired(const DriftExtent& extent);
+  bool reorder_due_ = false;  // the next advance() reorders the list (if it does not rebuild it)
   void account(const EnergyTally& tally);
   void check_health(const EnergyTally& tally) const;
   ForceRequest request(bool advance_history, bool measure, std::vector<double>* virial);

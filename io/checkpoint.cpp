@@ -40,7 +40,7 @@ void serialize(Archive& ar, ContactEnd& e) {
 template <class Archive>
 void serialize(Archive& ar, SimulationSettings& s) {
   ar(s.dt, s.gravity_g, s.angle_deg, s.tilt_step, s.skin, s.sort_every_builds, s.runaway_overlap, s.log_contacts,
-     s.cohesive_contacts);
+     s.cohesive_contacts, s.list_follows_flow);
 }
 template <class Archive>
 void serialize(Archive& ar, EnergyBudget& b) {
@@ -55,6 +55,10 @@ void serialize(Archive& ar, EnergyTally& t) {
 template <class Archive>
 void serialize(Archive& ar, Box& b) {
   ar(b.lx, b.ly);
+}
+template <class Archive>
+void serialize(Archive& ar, FlowReference& f) {  // the per-grain velocities follow from z_built
+  ar(f.z_min, f.layer, f.vx, f.vy, f.vz, f.slope, f.speed, f.pair_reach, f.drifts, f.reorder_every, f.next_reorder);
 }
 // The held contacts of a simulation's list, written as cereal writes a
 // std::vector<ContactRecord> (its size, then each record) but one record at
@@ -76,14 +80,15 @@ template <class Archive, class Contacts>
 void archive_fields(Archive& ar, std::string& scene_toml, Box& box, std::int64_t& step, SimulationSettings& settings,
                     GrainStore& grains, Contacts& contacts, std::int64_t& neighbour_builds,
                     EnergyBudget& budget, EnergyTally& last_tally, EnergyTally& last_measured,
-                    std::vector<ContactEnd>& pending_contact_ends, std::int64_t& contact_log_rows) {
+                    std::vector<ContactEnd>& pending_contact_ends, std::int64_t& contact_log_rows,
+                    FlowReference& flow, std::vector<std::uint32_t>& slot_order) {
   ar(scene_toml, box, step, settings, grains, contacts, neighbour_builds, budget, last_tally, last_measured,
-     pending_contact_ends, contact_log_rows);
+     pending_contact_ends, contact_log_rows, flow, slot_order);
 }
 template <class Archive>
 void serialize(Archive& ar, CheckpointState& s) {
   archive_fields(ar, s.scene_toml, s.box, s.step, s.settings, s.grains, s.contacts, s.neighbour_builds, s.budget,
-                 s.last_tally, s.last_measured, s.pending_contact_ends, s.contact_log_rows);
+                 s.last_tally, s.last_measured, s.pending_contact_ends, s.contact_log_rows, s.flow, s.slot_order);
 }
 
 namespace {
@@ -222,6 +227,8 @@ CheckpointState capture_checkpoint(const Simulation& sim, const std::string& sce
   s.last_measured = sim.last_measured;
   s.pending_contact_ends = sim.ended_contacts;
   s.contact_log_rows = contact_log_rows;
+  s.flow = sim.list.flow;
+  s.slot_order = sim.list.slot_order();
   return s;
 }
 
@@ -237,7 +244,7 @@ Simulation restore_checkpoint(CheckpointState state, const ContactParams& params
   sim.last_measured = state.last_measured;
   sim.ended_contacts = std::move(state.pending_contact_ends);
   sim.list.set_builds(state.neighbour_builds);
-  sim.restore_list(ContactTable(std::move(state.contacts)));
+  sim.restore_list(ContactTable(std::move(state.contacts)), state.flow, state.slot_order);
   return sim;
 }
 
@@ -316,9 +323,12 @@ void write_checkpoint(const std::string& path, const Simulation& sim, const std:
   SimulationSettings settings = sim.settings;
   EnergyBudget budget = sim.budget;
   EnergyTally last_tally = sim.last_tally, last_measured = sim.last_measured;
+  FlowReference& flow = const_cast<FlowReference&>(sim.list.flow);  // written, not changed
+  std::vector<std::uint32_t> slot_order = sim.list.slot_order();
   write_checkpoint_file(path, [&](cereal::BinaryOutputArchive& ar) {
     archive_fields(ar, scene, box, step, settings, const_cast<GrainStore&>(sim.grains), contacts, builds, budget,
-                   last_tally, last_measured, const_cast<std::vector<ContactEnd>&>(sim.ended_contacts), rows);
+                   last_tally, last_measured, const_cast<std::vector<ContactEnd>&>(sim.ended_contacts), rows, flow,
+                   slot_order);
   });
 }
 

@@ -15,7 +15,7 @@
 
 namespace plugflow {
 
-inline constexpr std::uint32_t kCheckpointFormatVersion = 2;  // 2: settings.cohesive_contacts
+inline constexpr std::uint32_t kCheckpointFormatVersion = 3;  // 2: settings.cohesive_contacts; 3: the list's mean flow and slot order
 
 // Everything the next step depends on, beyond the scene itself.
 struct CheckpointState {
@@ -30,6 +30,8 @@ struct CheckpointState {
   EnergyTally last_tally, last_measured;
   std::vector<ContactEnd> pending_contact_ends;  // ended, not yet in the contact log
   std::int64_t contact_log_rows = 0;             // rows of contacts.h5 that belong to this state
+  FlowReference flow;                            // the list's mean flow and reorder schedule (per-grain arrays not kept)
+  std::vector<std::uint32_t> slot_order;         // NeighbourList::slot_order (empty: as built)
 };
 
 // A checkpoint that cannot be used: unreadable, truncated, corrupted, of

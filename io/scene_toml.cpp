@@ -63,6 +63,7 @@ const std::vector<KeyDef>& key_defs() {
       {"cohesion", "cutoff", [](Scene& s) -> Ref { return &s.contact.cohesion_cutoff; }},
       {"neighbour", "skin", [](Scene& s) -> Ref { return &s.skin; }},
       {"neighbour", "sort_every", [](Scene& s) -> Ref { return &s.sort_every; }},
+      {"neighbour", "follow_flow", [](Scene& s) -> Ref { return &s.follow_flow; }},
       {"run", "dt", [](Scene& s) -> Ref { return &s.dt; }},
       {"run", "steps", [](Scene& s) -> Ref { return &s.steps; }},
       {"run", "threads", [](Scene& s) -> Ref { return &s.threads; }},

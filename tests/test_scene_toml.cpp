@@ -79,6 +79,7 @@ void check_same(const Scene& a, const Scene& b) {
   CHECK(a.contact.cohesion_cutoff == b.contact.cohesion_cutoff);
   CHECK(a.skin == b.skin);
   CHECK(a.sort_every == b.sort_every);
+  CHECK(a.follow_flow == b.follow_flow);
   CHECK(a.dt == b.dt);
   CHECK(a.steps == b.steps);
   CHECK(a.threads == b.threads);
@@ -132,6 +133,7 @@ cutoff = 2.0
 [neighbour]
 skin = 0.2
 sort_every = 5
+follow_flow = false
 [run]
 dt = 5e-5
 steps = 1e6
@@ -178,6 +180,7 @@ TEST_CASE("scene: a full scene parses into the right fields") {
   CHECK(s.contact.cohesion_cutoff == 2.0);
   CHECK(s.skin == 0.2);
   CHECK(s.sort_every == 5);
+  CHECK(s.follow_flow == false);
   CHECK(s.dt == 5e-5);
   CHECK(s.steps == 1000000);
   CHECK(s.threads == 4);
@@ -204,7 +207,8 @@ TEST_CASE("scene: defaults are filled in and listed") {
   expect.pile_count = 100;
   check_same(r.scene, expect);
   CHECK(r.scene.contact.kt == plugflow::ContactParams{}.kt);
-  CHECK(r.defaulted.size() == 42);  // every key but pile.count
+  CHECK(r.defaulted.size() == 43);  // every key but pile.count
+  CHECK(has(r.defaulted, "neighbour.follow_flow = true"));
   CHECK(has(r.defaulted, "run.sample_time = 20.0"));
   CHECK(has(r.defaulted, "steady.window = 20.0"));
   CHECK(has(r.defaulted, "steady.blocks = 10"));
@@ -255,6 +259,7 @@ TEST_CASE("scene: scene_to_toml round trips to an identical Scene") {
     s.contact.cohesion_cutoff = 1.5;
     s.skin = 0.15;
     s.sort_every = 0;
+    s.follow_flow = false;
     s.dt = 1e-4;
     s.steps = 123456789012;
     s.threads = 3;
