@@ -8,18 +8,14 @@ namespace plugflow {
 void FlowReference::reset(std::size_t n, double reach_of_pairs) {
   z_min = 0.0;
   layer = 1.0;
-  vx.assign(1, 0.0);
-  vy.assign(1, 0.0);
-  vz.assign(1, 0.0);
-  slope = speed = 0.0;
+  for (std::vector<double>* v : {&vx, &vy, &vz, &ax, &ay, &az}) v->assign(1, 0.0);
+  slope = speed = slope_a = speed_a = 0.0;
   pair_reach = reach_of_pairs;
   drifts = reorder_every = next_reorder = 0;
-  grain_vx.assign(n, 0.0f);
-  grain_vy.assign(n, 0.0f);
-  grain_vz.assign(n, 0.0f);
+  for (std::vector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->assign(n, 0.0f);
 }
 
-void FlowReference::fit(const GrainStore& g, double thickness) {
+void FlowReference::fit(const GrainStore& g, double thickness, const FlowReference& previous, double age) {
   const std::size_t n = g.size();
   if (n == 0 || !(thickness > 0.0)) return;
   const auto [lo, hi] = std::minmax_element(g.z_built.begin(), g.z_built.end());
@@ -29,7 +25,7 @@ void FlowReference::fit(const GrainStore& g, double thickness) {
   const std::size_t nodes = static_cast<std::size_t>(std::floor((*hi - z_min) / layer)) + 1;
   // Sums in fixed point (2^-40 d/tau), exact whatever the order: the
   // profile does not depend on the storage order.
-  using Sum = __int128;
+  __extension__ typedef __int128 Sum;
   constexpr double kUnit = 0x1p40;
   auto fixed = [&](double v) { return static_cast<Sum>(std::nearbyint(v * kUnit)); };
   std::vector<Sum> sum_x(nodes, 0), sum_y(nodes, 0), sum_z(nodes, 0);
@@ -71,45 +67,64 @@ void FlowReference::fit(const GrainStore& g, double thickness) {
     }
     k = next;
   }
-  slope = speed = 0.0;
-  for (std::size_t k = 0; k < nodes; ++k) {
-    speed = std::max(speed, std::sqrt(vx[k] * vx[k] + vy[k] * vy[k] + vz[k] * vz[k]));
-    if (k + 1 == nodes) break;
-    const double dx = vx[k + 1] - vx[k], dy = vy[k + 1] - vy[k], dz = vz[k + 1] - vz[k];
-    // Rounded up a little: the bound must not be below the true slope.
-    slope = std::max(slope, std::sqrt(dx * dx + dy * dy + dz * dz) / layer * (1.0 + 1e-12));
+  // A: how V changed at each node since the previous build.
+  for (std::vector<double>* v : {&ax, &ay, &az}) v->assign(nodes, 0.0);
+  if (age > 0.0) {
+    for (std::size_t k = 0; k < nodes; ++k) {
+      double px, py, pz;
+      previous.velocity_at(z_min + (static_cast<double>(k) + 0.5) * layer, px, py, pz);
+      ax[k] = (vx[k] - px) / age;
+      ay[k] = (vy[k] - py) / age;
+      az[k] = (vz[k] - pz) / age;
+    }
   }
+  // Slopes rounded up a little: the bound must not be below the true one.
+  auto slope_and_speed = [&](const std::vector<double>& px, const std::vector<double>& py,
+                             const std::vector<double>& pz, double& slope_of, double& speed_of) {
+    slope_of = speed_of = 0.0;
+    for (std::size_t k = 0; k < nodes; ++k) {
+      speed_of = std::max(speed_of, std::sqrt(px[k] * px[k] + py[k] * py[k] + pz[k] * pz[k]) * (1.0 + 1e-12));
+      if (k + 1 == nodes) break;
+      const double dx = px[k + 1] - px[k], dy = py[k + 1] - py[k], dz = pz[k + 1] - pz[k];
+      slope_of = std::max(slope_of, std::sqrt(dx * dx + dy * dy + dz * dz) / layer * (1.0 + 1e-12));
+    }
+  };
+  slope_and_speed(vx, vy, vz, slope, speed);
+  slope_and_speed(ax, ay, az, slope_a, speed_a);
   assign(g);
 }
 
-void FlowReference::velocity_at(double z, double& ux, double& uy, double& uz) const {
-  const std::size_t nodes = vx.size();
+void FlowReference::at(const std::vector<double>& px, const std::vector<double>& py, const std::vector<double>& pz,
+                       double z, double& ux, double& uy, double& uz) const {
+  const std::size_t nodes = px.size();
   if (nodes < 2) {
-    ux = nodes ? vx[0] : 0.0;
-    uy = nodes ? vy[0] : 0.0;
-    uz = nodes ? vz[0] : 0.0;
+    ux = nodes ? px[0] : 0.0;
+    uy = nodes ? py[0] : 0.0;
+    uz = nodes ? pz[0] : 0.0;
     return;
   }
   const double t = (z - z_min) / layer - 0.5;
   const double k_real = std::clamp(std::floor(t), 0.0, static_cast<double>(nodes - 2));
   const auto k = static_cast<std::size_t>(k_real);
   const double f = std::clamp(t - k_real, 0.0, 1.0);
-  ux = vx[k] + f * (vx[k + 1] - vx[k]);
-  uy = vy[k] + f * (vy[k + 1] - vy[k]);
-  uz = vz[k] + f * (vz[k + 1] - vz[k]);
+  ux = px[k] + f * (px[k + 1] - px[k]);
+  uy = py[k] + f * (py[k + 1] - py[k]);
+  uz = pz[k] + f * (pz[k + 1] - pz[k]);
 }
 
 void FlowReference::assign(const GrainStore& g) {
   const std::size_t n = g.size();
-  grain_vx.resize(n);
-  grain_vy.resize(n);
-  grain_vz.resize(n);
+  for (std::vector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->resize(n);
   for (std::size_t i = 0; i < n; ++i) {
     double ux, uy, uz;
     velocity_at(g.z_built[i], ux, uy, uz);
     grain_vx[i] = static_cast<float>(ux);
     grain_vy[i] = static_cast<float>(uy);
     grain_vz[i] = static_cast<float>(uz);
+    acceleration_at(g.z_built[i], ux, uy, uz);
+    grain_ax[i] = static_cast<float>(ux);
+    grain_ay[i] = static_cast<float>(uy);
+    grain_az[i] = static_cast<float>(uz);
   }
 }
 

@@ -16,13 +16,16 @@
 // since the build and V the mean velocity of the grains in each layer of
 // the build, piecewise linear in z. In a steady chute flow E grows with the
 // grains' velocity fluctuations, not with the surface speed, and the list
-// lives 3 to 4 times as long (bench/README.md). Simulation rebuilds when
-// both bounds fail.
+// lives 3 to 4 times as long (bench/README.md). While the flow
+// accelerates (after a tilt, for hundreds of tau in a deep chute), F also
+// has a term t^2 / 2 A(z), A the change of V since the previous build over
+// its age, so that the list lives long there too; L is then t's slope of V
+// plus t^2 / 2 A's. Simulation rebuilds when both bounds fail.
 //
 // The same holds per step for a listed pair (r0 < R + s) and the
-// displacement d of one step: |d_i - d_j| <= 2 max |d - dt V| + dt L (R + s)
-// bounds how much its gap shrank, which is what NeighbourList::travel adds
-// up for the rows' clearances.
+// displacement d of one step from t to t + dt, against F(t + dt) - F(t) =
+// dt V + (t + dt/2) dt A: it bounds how much the pair's gap shrank, which
+// is what NeighbourList::travel adds up for the rows' clearances.
 #include <cstdint>
 #include <vector>
 
@@ -35,8 +38,10 @@ struct FlowReference {
   // beyond the first and last.
   double z_min = 0.0, layer = 1.0;
   std::vector<double> vx, vy, vz;
-  double slope = 0.0;       // L / t: the largest |V_{k+1} - V_k| / layer
+  std::vector<double> ax, ay, az;  // A at the same nodes
+  double slope = 0.0;       // the largest |V_{k+1} - V_k| / layer
   double speed = 0.0;       // the largest |V_k|
+  double slope_a = 0.0, speed_a = 0.0;  // the same of A
   double pair_reach = 0.0;  // R + s: no listed pair was further apart at the build
   std::int64_t drifts = 0;  // steps taken since the build (t = drifts dt)
   // The list is put nearest first again (NeighbourList::reorder) every
@@ -46,24 +51,40 @@ struct FlowReference {
   // V at each grain's build height, in the list's store order. Floats: the
   // bounds allow for their rounding (2^-24 |V| each).
   std::vector<float> grain_vx, grain_vy, grain_vz;
+  std::vector<float> grain_ax, grain_ay, grain_az;
 
   // V = 0 (the usual criterion) for n grains; drifts = 0, no reorder due.
   void reset(std::size_t n, double reach_of_pairs);
   // The layers' mean velocities (frozen grains count at rest) from the
   // store's velocities at its build heights (z_built), in layers of
-  // `thickness`; empty layers take the line between their neighbours.
-  void fit(const GrainStore& grains, double thickness);
-  // grain_v from the profile and z_built (after fit, or after a restart
-  // restored the profile).
+  // `thickness`; empty layers take the line between their neighbours. A:
+  // the change from `previous` (the list before this build, `age` =
+  // its drifts times dt; 0: A = 0).
+  void fit(const GrainStore& grains, double thickness, const FlowReference& previous, double age);
+  // grain_v and grain_a from the profiles and z_built (after fit, or after
+  // a restart restored the profiles).
   void assign(const GrainStore& grains);
-  void velocity_at(double z, double& ux, double& uy, double& uz) const;
-  // A bound on |D_i - D_j| for the pairs the criterion covers, after
-  // `time` since the build if every grain is within `max_off` of t V(z0)
-  // (or, per step: of dt V(z0) with time = dt), with margins for the
-  // round-off of computing it.
-  double spread(double max_off, double time) const {
-    return (2.0 * max_off + time * (slope * pair_reach + 0x1p-22 * speed)) * (1.0 + 1e-9) + 1e-10;
+  void velocity_at(double z, double& ux, double& uy, double& uz) const { at(vx, vy, vz, z, ux, uy, uz); }
+  void acceleration_at(double z, double& ux, double& uy, double& uz) const { at(ax, ay, az, z, ux, uy, uz); }
+  // A bound on |D_i - D_j| for the pairs the criterion covers if every
+  // grain is within `max_off` of cv V(z0) + ca A(z0): since the build, cv =
+  // t and ca = t^2 / 2; over one step from t to t + dt, cv = dt and ca =
+  // ((t + dt)^2 - t^2) / 2. With margins for the round-off of computing it.
+  double spread(double max_off, double cv, double ca) const {
+    return (2.0 * max_off + (cv * slope + ca * slope_a) * pair_reach + 0x1p-22 * (cv * speed + ca * speed_a)) *
+               (1.0 + 1e-9) +
+           1e-10;
   }
+  // cv and ca for the time since the build after `drifts` steps of dt.
+  static double since_build_v(std::int64_t drifts, double dt) { return static_cast<double>(drifts) * dt; }
+  static double since_build_a(std::int64_t drifts, double dt) {
+    const double t = static_cast<double>(drifts) * dt;
+    return 0.5 * t * t;
+  }
+
+ private:
+  void at(const std::vector<double>& px, const std::vector<double>& py, const std::vector<double>& pz, double z,
+          double& ux, double& uy, double& uz) const;
 };
 
 }  // namespace plugflow

@@ -130,7 +130,11 @@ class Kernel {
       for (std::vector<double>* v : scratch_.velocity_buffers()) v->resize(n);
     if (req_.kick && req_.drift_next)
       for (std::vector<double>* v : scratch_.position_buffers()) v->resize(n);
-    drift_time_ = static_cast<double>(list_.flow.drifts + 1) * req_.dt;  // after this evaluation's drift
+    // The mean-flow reference after this evaluation's drift, since the
+    // build and over the step (FlowReference::spread).
+    shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
+    shift_ca_ = FlowReference::since_build_a(list_.flow.drifts + 1, req_.dt);
+    step_ca_ = shift_ca_ - FlowReference::since_build_a(list_.flow.drifts, req_.dt);
 #pragma omp parallel if (n > parallel_threshold())
     {
 #pragma omp single
@@ -182,7 +186,8 @@ class Kernel {
     // grains (the margin: the drift's own round-off, far below it), or by
     // the bound against the mean flow (FlowReference), whichever is less.
     if (req_.kick && req_.drift_next) {
-      list_.travel += std::min(2.0 * total.max_drift * (1.0 + 1e-12), list_.flow.spread(total.max_drift_off, req_.dt));
+      list_.travel +=
+          std::min(2.0 * total.max_drift * (1.0 + 1e-12), list_.flow.spread(total.max_drift_off, req_.dt, step_ca_));
       ++list_.flow.drifts;
     }
     if (req_.ended)
@@ -568,9 +573,13 @@ class Kernel {
         const FlowReference& flow = list.flow;
         const V ux = lanes(flow.grain_vx.data(), i0, valid), uy = lanes(flow.grain_vy.data(), i0, valid),
                 uz = lanes(flow.grain_vz.data(), i0, valid);
-        const V ox = dx - drift_time_ * ux, oy = dy - drift_time_ * uy, oz = dz - drift_time_ * uz;
+        const V ax = lanes(flow.grain_ax.data(), i0, valid), ay = lanes(flow.grain_ay.data(), i0, valid),
+                az = lanes(flow.grain_az.data(), i0, valid);
+        const V ox = dx - (shift_cv_ * ux + shift_ca_ * ax), oy = dy - (shift_cv_ * uy + shift_ca_ * ay),
+                oz = dz - (shift_cv_ * uz + shift_ca_ * az);
         t.max_shift_off_sq = simd8::max(t.max_shift_off_sq, ox * ox + oy * oy + oz * oz);
-        const V ex = mx - dt * ux, ey = my - dt * uy, ez = mz - dt * uz;
+        const V ex = mx - (dt * ux + step_ca_ * ax), ey = my - (dt * uy + step_ca_ * ay),
+                ez = mz - (dt * uz + step_ca_ * az);
         t.max_drift_off_sq = simd8::max(t.max_drift_off_sq, ex * ex + ey * ey + ez * ez);
       }
       put3(scratch_.vx, scratch_.vy, scratch_.vz, i0, valid, nvx, nvy, nvz);
@@ -608,7 +617,7 @@ class Kernel {
   Cohesion cohesion_{};
   double reach_;
   double uniform_radius_;
-  double drift_time_ = 0.0;  // with drift_next: the time since the list's build after the drift
+  double shift_cv_ = 0.0, shift_ca_ = 0.0, step_ca_ = 0.0;  // with drift_next: FlowReference's cv and ca
   V mass_alone_, mass_pair_;  // kUniform: the effective mass against a frozen grain and a mobile one
   Inertia uniform_inertia_;   // kUniform
 };

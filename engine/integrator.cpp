@@ -70,14 +70,18 @@ DriftExtent kick_and_drift(GrainStore& g, FlowReference& flow, double dt, double
   const float* __restrict ux = flow.grain_vx.data();
   const float* __restrict uy = flow.grain_vy.data();
   const float* __restrict uz = flow.grain_vz.data();
-  const double time = static_cast<double>(flow.drifts + 1) * dt;  // since the build, after this drift
+  const float* __restrict ax = flow.grain_ax.data();
+  const float* __restrict ay = flow.grain_ay.data();
+  const float* __restrict az = flow.grain_az.data();
+  // FlowReference's cv and ca since the build, after this drift.
+  const double cv = FlowReference::since_build_v(flow.drifts + 1, dt), ca = FlowReference::since_build_a(flow.drifts + 1, dt);
   int exceeded = 0;
   double off_sq = 0.0;
 #pragma omp parallel for simd schedule(static) reduction(| : exceeded) reduction(max : off_sq) \
     if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (frozen[i]) {  // where it was built; V need not vanish there
-      const double ox = time * ux[i], oy = time * uy[i], oz = time * uz[i];
+      const double ox = cv * ux[i] + ca * ax[i], oy = cv * uy[i] + ca * ay[i], oz = cv * uz[i] + ca * az[i];
       off_sq = std::max(off_sq, ox * ox + oy * oy + oz * oz);
       continue;
     }
@@ -94,7 +98,8 @@ DriftExtent kick_and_drift(GrainStore& g, FlowReference& flow, double dt, double
     wz[i] = std::fma(kick_i, tz[i], wz[i]);
     const double dx = x[i] - x_built[i], dy = y[i] - y_built[i], dz = z[i] - z_built[i];
     exceeded |= beyond_skin(dx, dy, dz, skin) ? 1 : 0;
-    const double ox = dx - time * ux[i], oy = dy - time * uy[i], oz = dz - time * uz[i];
+    const double ox = dx - (cv * ux[i] + ca * ax[i]), oy = dy - (cv * uy[i] + ca * ay[i]),
+                 oz = dz - (cv * uz[i] + ca * az[i]);
     off_sq = std::max(off_sq, ox * ox + oy * oy + oz * oz);
   }
   ++flow.drifts;

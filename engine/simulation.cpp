@@ -32,6 +32,13 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
 
 void Simulation::rebuild() {
   release_force_buffers();  // stale between steps; the history table takes their memory
+  FlowReference previous_flow;  // its profiles (the per-grain velocities are not needed)
+  previous_flow.vx = std::move(list.flow.vx);
+  previous_flow.vy = std::move(list.flow.vy);
+  previous_flow.vz = std::move(list.flow.vz);
+  previous_flow.z_min = list.flow.z_min;
+  previous_flow.layer = list.flow.layer;
+  previous_flow.drifts = list.flow.drifts;
   const ContactTable history = list.extract_history(grains);
   for (std::size_t i = 0; i < grains.size(); ++i) {
     grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
@@ -48,13 +55,16 @@ void Simulation::rebuild() {
   grains.x_built = grains.x;
   grains.y_built = grains.y;
   grains.z_built = grains.z;
-  if (settings.list_follows_flow) list.flow.fit(grains, list.flow.pair_reach);  // layers as thick as the list's cells
+  if (settings.list_follows_flow)  // layers as thick as the list's cells; A from the list before
+    list.flow.fit(grains, list.flow.pair_reach, previous_flow, static_cast<double>(previous_flow.drifts) * settings.dt);
 }
 
 bool Simulation::list_expired(const DriftExtent& extent) {
   if (!extent.beyond_skin || !settings.list_follows_flow) return extent.beyond_skin;
   FlowReference& flow = list.flow;
-  if (!(flow.spread(extent.max_shift_off, static_cast<double>(flow.drifts) * settings.dt) <= settings.skin))
+  const double cv = FlowReference::since_build_v(flow.drifts, settings.dt);
+  const double ca = FlowReference::since_build_a(flow.drifts, settings.dt);
+  if (!(flow.spread(extent.max_shift_off, cv, ca) <= settings.skin))
     return true;
   // The list lives on; the grains have moved as far as the plain bound
   // allows: the list is put nearest first now and then every as many steps.

@@ -58,7 +58,8 @@ void serialize(Archive& ar, Box& b) {
 }
 template <class Archive>
 void serialize(Archive& ar, FlowReference& f) {  // the per-grain velocities follow from z_built
-  ar(f.z_min, f.layer, f.vx, f.vy, f.vz, f.slope, f.speed, f.pair_reach, f.drifts, f.reorder_every, f.next_reorder);
+  ar(f.z_min, f.layer, f.vx, f.vy, f.vz, f.ax, f.ay, f.az, f.slope, f.speed, f.slope_a, f.speed_a, f.pair_reach,
+     f.drifts, f.reorder_every, f.next_reorder);
 }
 // The held contacts of a simulation's list, written as cereal writes a
 // std::vector<ContactRecord> (its size, then each record) but one record at

@@ -78,9 +78,11 @@ struct ListLife {
 
 // Runs 1500 steps (fused and separate drifts mixed) and checks the list
 // against brute force at every step.
-ListLife run_gas(double (*u)(double), double noise, bool follow, double cohesion_A = 0.0) {
+ListLife run_gas(double (*u)(double), double noise, bool follow, double cohesion_A = 0.0, double push = 0.0) {
   Simulation sim = sheared_gas(u, noise, cohesion_A);
   sim.settings.list_follows_flow = follow;
+  sim.settings.gravity_g = push;  // along +x: every grain accelerates alike
+  sim.settings.angle_deg = 90.0;
   sim.setup();
   ListLife life;
   std::vector<std::uint32_t> before = sim.list.neighbour;
@@ -111,7 +113,7 @@ TEST_CASE("flow reference: a fitted profile, its slope and the empty layers betw
   g.z_built = g.z;
   FlowReference flow;
   flow.reset(g.size(), 1.1);
-  flow.fit(g, 1.0);
+  flow.fit(g, 1.0, FlowReference{}, 0.0);
   REQUIRE(flow.vx.size() == 8);  // layers [0.25, 1.25) .. [7.25, 8.25), nodes at their middles
   // Each filled layer holds two grains, 0.25 and 0.75 into it; the empty
   // ones (4 and 5) lie on the line between their neighbours: at the node
@@ -138,7 +140,7 @@ TEST_CASE("flow reference: a fitted profile, its slope and the empty layers betw
   g.permute(order);
   FlowReference reversed;
   reversed.reset(g.size(), 1.1);
-  reversed.fit(g, 1.0);
+  reversed.fit(g, 1.0, FlowReference{}, 0.0);
   CHECK(reversed.vx == flow.vx);
   CHECK(reversed.vz == flow.vz);
   CHECK(reversed.slope == flow.slope);
@@ -146,7 +148,8 @@ TEST_CASE("flow reference: a fitted profile, its slope and the empty layers betw
 
 TEST_CASE("flow reference: while the bound is within the skin no unlisted pair can reach, whatever the motion") {
   // Grains at random in a periodic box move on straight lines with a steep
-  // shear profile (and, in turn, with noise on it, or with noise alone): at
+  // shear profile (and, in turn, with noise on it, or with noise alone), or
+  // on parabolas with a steep profile of acceleration: at
   // each time the bound allows, every pair the list does not hold is still
   // beyond reach, and no listed pair's separation changed by more than the
   // bound. Leaving out any term of the bound fails this.
@@ -155,15 +158,19 @@ TEST_CASE("flow reference: while the bound is within the skin no unlisted pair c
   struct Case {
     double noise, gradient;
     bool fitted;  // else the exact profile: the grains follow V to the last bit, E = 0
+    double push_gradient = 0.0;  // with the exact profile: a_x = push_gradient (z - 5), A the same
   };
-  for (const Case c : {Case{0.0, 4.0, false}, Case{0.0, 4.0, true}, Case{0.3, 4.0, true}, Case{0.3, 0.0, true}}) {
+  for (const Case c : {Case{0.0, 4.0, false}, Case{0.0, 4.0, true}, Case{0.3, 4.0, true}, Case{0.3, 0.0, true},
+                       Case{0.0, 0.0, false, 80.0}}) {
     {
-      const double noise = c.noise, gradient = c.gradient;
+      const double noise = c.noise, gradient = c.gradient, push = c.push_gradient;
+      CAPTURE(push);
       CAPTURE(noise);
       CAPTURE(gradient);
       CAPTURE(c.fitted);
       std::mt19937_64 random(3);
       std::uniform_real_distribution<double> at(0.0, 10.0), v(-1.0, 1.0), r(0.4, 0.6);
+      std::vector<double> accel_x;
       GrainStore g;
       for (std::int64_t id = 1; id <= 600; ++id) {
         const std::size_t i = g.add(id, at(random), at(random), at(random), r(random), 1.0, c.fitted && id % 10 == 0);
@@ -178,20 +185,25 @@ TEST_CASE("flow reference: while the bound is within the skin no unlisted pair c
       NeighbourList list;
       list.build(g, box, reach, skin, ContactTable{});
       if (c.fitted) {
-        list.flow.fit(g, list.flow.pair_reach);
+        list.flow.fit(g, list.flow.pair_reach, FlowReference{}, 0.0);
       } else {
         FlowReference& f = list.flow;
         f.z_min = 0.0;
         f.layer = 1.0;
-        f.vx.assign(10, 0.0);
-        f.vy.assign(10, 0.0);
-        f.vz.assign(10, 0.0);
-        for (std::size_t k = 0; k < 10; ++k) f.vx[k] = gradient * (static_cast<double>(k) + 0.5 - 5.0);
+        for (std::vector<double>* node : {&f.vx, &f.vy, &f.vz, &f.ax, &f.ay, &f.az}) node->assign(10, 0.0);
+        for (std::size_t k = 0; k < 10; ++k) {
+          f.vx[k] = gradient * (static_cast<double>(k) + 0.5 - 5.0);
+          f.ax[k] = push * (static_cast<double>(k) + 0.5 - 5.0);
+        }
         f.slope = gradient;
         f.speed = 4.5 * gradient;
+        f.slope_a = push;
+        f.speed_a = 4.5 * push;
         f.assign(g);
         for (std::size_t i = 0; i < g.size(); ++i) g.vx[i] = g.frozen[i] ? 0.0 : f.grain_vx[i];
+        accel_x.assign(f.grain_ax.begin(), f.grain_ax.end());
       }
+      accel_x.resize(g.size(), 0.0);
       std::set<std::pair<std::size_t, std::size_t>> listed;
       for (std::size_t i = 0; i < g.size(); ++i)
         for (std::size_t k = 0; k < list.count[i]; ++k) listed.insert({i, list.neighbour[list.slot(i, k)]});
@@ -200,18 +212,20 @@ TEST_CASE("flow reference: while the bound is within the skin no unlisted pair c
       for (double t = 0.001; t < 1.0; t += 0.001) {
         double max_off = 0.0;
         for (std::size_t i = 0; i < g.size(); ++i) {
-          const double ox = t * g.vx[i] - t * list.flow.grain_vx[i], oy = t * g.vy[i] - t * list.flow.grain_vy[i],
-                       oz = t * g.vz[i] - t * list.flow.grain_vz[i];
+          const double ox = (t * g.vx[i] + 0.5 * t * t * accel_x[i]) -
+                            (t * list.flow.grain_vx[i] + 0.5 * t * t * list.flow.grain_ax[i]),
+                       oy = t * g.vy[i] - t * list.flow.grain_vy[i], oz = t * g.vz[i] - t * list.flow.grain_vz[i];
           max_off = std::max(max_off, std::sqrt(ox * ox + oy * oy + oz * oz));
         }
-        const double bound = list.flow.spread(max_off, t);
+        const double bound = list.flow.spread(max_off, t, 0.5 * t * t);
         if (bound > skin) break;
         for (std::size_t i = 0; i < g.size(); ++i) {
           if (g.frozen[i]) continue;
           for (std::size_t j = 0; j < g.size(); ++j) {
             if (j == i) continue;
             const double x0 = box.image_x(g.x[i] - g.x[j]), y0 = box.image_y(g.y[i] - g.y[j]), z0 = g.z[i] - g.z[j];
-            const double dx = t * (g.vx[i] - g.vx[j]), dy = t * (g.vy[i] - g.vy[j]), dz = t * (g.vz[i] - g.vz[j]);
+            const double dx = t * (g.vx[i] - g.vx[j]) + 0.5 * t * t * (accel_x[i] - accel_x[j]),
+                         dy = t * (g.vy[i] - g.vy[j]), dz = t * (g.vz[i] - g.vz[j]);
             const double range = g.radius[i] + g.radius[j] + reach;
             if (listed.count({i, j})) {
               CHECK(std::sqrt(dx * dx + dy * dy + dz * dz) <= bound);
@@ -255,6 +269,17 @@ TEST_CASE("flow reference: the list outlives the skin in a shear flow and never 
     CHECK(p.missed == 0);
     CHECK(p.builds * 3 <= plain.builds);
   }
+}
+
+TEST_CASE("flow reference: an accelerating flow keeps its list too (the t^2 term)") {
+  // The sheared gas pushed along x at 100 d/tau^2: the plain bound lasts
+  // sqrt(0.1 / 100) tau, about 300 steps, whatever the shear.
+  const ListLife plain = run_gas(shear, 0.3, false, 0.0, 100.0);
+  const ListLife followed = run_gas(shear, 0.3, true, 0.0, 100.0);
+  MESSAGE("pushed, builds in 1500 steps: plain " << plain.builds << ", following " << followed.builds);
+  CHECK(plain.missed == 0);
+  CHECK(followed.missed == 0);
+  CHECK(followed.builds * 2 <= plain.builds);
 }
 
 TEST_CASE("flow reference: where the flow has no smooth profile the plain bound decides") {
