@@ -26,12 +26,25 @@ using U8 = std::uint8_t __attribute__((vector_size(8)));    // 8 flags
 using F = float __attribute__((vector_size(32)));           // 8 floats
 
 inline V broadcast(double x) { return V{} + x; }
+// With AVX-512 as double loads and stores, not as memcpy's bytes: a byte
+// store may alias any pointer, so the compiler would reload every array's
+// data pointer after it.
 inline V load(const double* p) {
+#if defined(__AVX512F__)
+  return reinterpret_cast<V>(_mm512_loadu_pd(p));
+#else
   V v;
   std::memcpy(&v, p, sizeof v);
   return v;
+#endif
 }
-inline void store(double* p, V v) { std::memcpy(p, &v, sizeof v); }
+inline void store(double* p, V v) {
+#if defined(__AVX512F__)
+  _mm512_storeu_pd(p, reinterpret_cast<__m512d>(v));
+#else
+  std::memcpy(p, &v, sizeof v);
+#endif
+}
 inline M load(const std::int64_t* p) {
   M v;
   std::memcpy(&v, p, sizeof v);
@@ -44,9 +57,13 @@ inline I load(const std::uint32_t* p) {
   return v;
 }
 inline V load_widened(const float* p) {  // 8 floats as doubles (exact)
+#if defined(__AVX512F__)
+  return reinterpret_cast<V>(_mm512_cvtps_pd(_mm256_loadu_ps(p)));  // one vcvtps2pd: GCC's conversion takes four
+#else
   F v;
   std::memcpy(&v, p, sizeof v);
   return __builtin_convertvector(v, V);
+#endif
 }
 inline U8 load8(const std::uint8_t* p) {
   U8 v;
