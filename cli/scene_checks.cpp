@@ -47,8 +47,10 @@ SceneEstimates estimate(const Scene& s, std::int64_t imported_grains, int thread
   const double slot_bytes = sizeof(std::uint32_t) + 3 * sizeof(double) + sizeof(std::int64_t) + sizeof(double) + 1;
   const double neighbours = kNeighboursPerGrain * (1.0 + 3.0 * s.contact.cohesion_reach());
   // Store + list slots (padded) + slot count + the kernel's second velocity
-  // and position buffers + dump-time virial + cell list.
-  e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 4 + 9 * 8 + 9 * 8 + 8;
+  // and position buffers + dump-time virial + cell list + the list's mean
+  // flow at each grain (FlowReference: V and A as floats).
+  e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 4 + 9 * 8 + 9 * 8 + 8 +
+                      6 * sizeof(float);
   e.memory_bytes = e.bytes_per_grain * static_cast<double>(e.grains);
   e.grain_steps = static_cast<double>(e.grains) * static_cast<double>(e.settle_steps + s.steps);
   e.seconds_estimate = e.grain_steps / (kGrainStepsPerSecondPerThread * e.threads);
