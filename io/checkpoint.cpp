@@ -24,6 +24,13 @@ namespace fs = std::filesystem;
 
 namespace plugflow {
 
+namespace {
+// The format version of the archive being read (older versions lack the
+// fields their successors added at the end of a record); writing: this
+// build's.
+thread_local std::uint32_t archive_version = kCheckpointFormatVersion;
+}  // namespace
+
 // cereal serialisation of the engine's plain state, field by field.
 template <class Archive>
 void serialize(Archive& ar, GrainStore& g) {
@@ -40,7 +47,8 @@ void serialize(Archive& ar, ContactEnd& e) {
 template <class Archive>
 void serialize(Archive& ar, SimulationSettings& s) {
   ar(s.dt, s.gravity_g, s.angle_deg, s.tilt_step, s.skin, s.sort_every_builds, s.runaway_overlap, s.log_contacts,
-     s.cohesive_contacts, s.list_follows_flow);
+     s.cohesive_contacts);
+  if (archive_version >= 3) ar(s.list_follows_flow);
 }
 template <class Archive>
 void serialize(Archive& ar, EnergyBudget& b) {
@@ -84,7 +92,10 @@ void archive_fields(Archive& ar, std::string& scene_toml, Box& box, std::int64_t
                     std::vector<ContactEnd>& pending_contact_ends, std::int64_t& contact_log_rows,
                     FlowReference& flow, std::vector<std::uint32_t>& slot_order) {
   ar(scene_toml, box, step, settings, grains, contacts, neighbour_builds, budget, last_tally, last_measured,
-     pending_contact_ends, contact_log_rows, flow, slot_order);
+     pending_contact_ends, contact_log_rows);
+  // Version 2 has no mean flow (the list resumes with V = 0 until its next
+  // build) and its list is in build order.
+  if (archive_version >= 3) ar(flow, slot_order);
 }
 template <class Archive>
 void serialize(Archive& ar, CheckpointState& s) {
@@ -349,8 +360,9 @@ CheckpointState read_checkpoint(const std::string& path) {
   if (std::memcmp(magic, kMagic, sizeof kMagic) != 0) throw CheckpointError(path + ": not a plugflow checkpoint");
   std::uint32_t version = 0, stamp_size = 0;
   take(&version, sizeof version, "header");
-  if (version != kCheckpointFormatVersion)
+  if (version != kCheckpointFormatVersion && version != kOldestReadableCheckpointVersion)
     throw CheckpointError(path + ": checkpoint format version " + std::to_string(version) + ", this build reads " +
+                              std::to_string(kOldestReadableCheckpointVersion) + " and " +
                               std::to_string(kCheckpointFormatVersion),
                           true);
   take(&stamp_size, sizeof stamp_size, "header");
@@ -367,6 +379,10 @@ CheckpointState read_checkpoint(const std::string& path) {
   if (checksum(payload) != expected)
     throw CheckpointError(path + ": checkpoint checksum mismatch: the file is corrupted (written by " + stamp + ")");
   CheckpointState state;
+  struct VersionScope {
+    explicit VersionScope(std::uint32_t v) { archive_version = v; }
+    ~VersionScope() { archive_version = kCheckpointFormatVersion; }
+  } reading(version);
   try {
     std::istringstream payload_stream(payload, std::ios::binary);
     cereal::BinaryInputArchive archive(payload_stream);

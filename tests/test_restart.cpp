@@ -16,6 +16,7 @@
 #include "cli_runner.hpp"
 #include "io/checkpoint.hpp"
 #include "io/contact_log_writer.hpp"
+#include "io/scene_toml.hpp"
 
 using namespace plugflow;
 using namespace plugflow::testing;
@@ -274,4 +275,44 @@ TEST_CASE("restart: the contact log holds every ended contact once, with physica
   CHECK(bouncing > 0);
   // Rows come in the order the contacts ended.
   for (std::size_t k = 1; k < log.end_step.size(); ++k) CHECK(log.end_step[k] >= log.end_step[k - 1]);
+}
+
+TEST_CASE("restart: a checkpoint of the previous format (version 2) resumes, bitwise like the build that wrote it") {
+  // tests/data/restart/v2_mini_chute: mini_chute.toml run on 2 threads by
+  // the last build of format 2 (commit 067a0c4), which wrote these
+  // checkpoints at steps 6000 and 7000 (its end). Format 2 has no mean flow
+  // and no slot order: the list resumes in build order with V = 0.
+  const std::string dir = std::string(PLUGFLOW_TEST_DATA) + "/restart/v2_mini_chute/";
+  const CheckpointState at6000 = read_checkpoint(dir + "ckpt_000000006000.pfck");
+  const CheckpointState at7000 = read_checkpoint(dir + "ckpt_000000007000.pfck");
+  REQUIRE(at6000.step == 6000);
+  REQUIRE(at7000.step == 7000);
+  CHECK(at6000.slot_order.empty());
+  CHECK(at6000.flow.vx.empty());
+  CHECK(at6000.settings.list_follows_flow);  // the default: from the next build on
+  const ContactParams params = parse_scene(at6000.scene_toml, "v2 checkpoint", dir).scene.contact;
+  auto by_id = [](const GrainStore& g) {
+    std::map<std::int64_t, std::vector<double>> s;
+    for (std::size_t i = 0; i < g.size(); ++i)
+      s[g.id[i]] = {g.x[i], g.y[i], g.z[i], g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i]};
+    return s;
+  };
+  for (const bool follow : {false, true}) {
+    CAPTURE(follow);
+    CheckpointState state = at6000;
+    state.settings.list_follows_flow = follow;
+    Simulation sim = restore_checkpoint(std::move(state), params);
+    while (sim.step < 7000) sim.advance();
+    if (!follow) {
+      // The plain bound rebuilds at the same steps: the forces are the same
+      // arithmetic, so the end is the old build's to the last bit.
+      CHECK(sim.list.builds() == at7000.neighbour_builds);
+      CHECK(by_id(sim.grains) == by_id(at7000.grains));
+    } else {
+      CHECK(sim.list.builds() <= at7000.neighbour_builds);
+      const double ke = kinetic_energy(sim.grains).total();
+      GrainStore old = at7000.grains;
+      CHECK(ke == doctest::Approx(kinetic_energy(old).total()).epsilon(1e-6));
+    }
+  }
 }
