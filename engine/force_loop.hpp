@@ -34,7 +34,9 @@ struct ForceRequest {
   // With kick: then also the next step's opening half kick and drift, so
   // that the store holds x_{k+1} and v_{k+1/2} (not v_k; the forces are not
   // stored), and the tally says whether a grain moved beyond skin / 2 of
-  // its position at the last list build (Simulation::advance).
+  // its position at the last list build and how far the grains are from
+  // the list's mean flow (Simulation::advance decides on a rebuild; the
+  // drift counts in list.flow.drifts).
   bool drift_next = false;
   double skin = 0.0;
   std::vector<double>* virial = nullptr;  // if set: 9 per grain, sum_j r_ij (x) F_ij / 2

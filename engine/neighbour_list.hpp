@@ -143,9 +143,10 @@ class NeighbourList {
 
  public:
   // Rows the force kernel need not look at (ForceRequest::moved): `travel`
-  // bounds how much the separation of any pair has shrunk since the rows'
-  // clearances were taken (twice the largest drift of a grain, summed over
-  // the drifts the kernel took); row r (the slots r * kGroupSize ..
+  // bounds how much the separation of any listed pair has shrunk since the
+  // rows' clearances were taken (per drift the kernel took, the lesser of
+  // twice the largest drift of a grain and FlowReference's bound against
+  // the mean flow, summed); row r (the slots r * kGroupSize ..
   // r * kGroupSize + 7, the k-th of 8 grains) can have no lane touching or
   // in reach, nor history, while travel < clear_until[r]: its last look
   // found every lane's gap beyond the reach larger than clear_until[r]
