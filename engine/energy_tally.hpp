@@ -12,7 +12,9 @@ struct EnergyTally {
   double work_gravity = 0, work_normal_spring = 0, work_normal_damping = 0;
   double work_tangential = 0, work_cohesion = 0;
   // Half-interval of work already counted for the step ahead, and the
-  // (dt^2/8m)|F|^2 term of the velocity-Verlet identity.
+  // (dt^2/8m)|F|^2 term of the velocity-Verlet identity: of the state after
+  // the evaluation, so 0 with ForceRequest::drift_next (nothing reads that
+  // state before the next evaluation).
   double pending = 0, telescoping = 0;
   double max_overlap = 0;
   // Filled only on measuring evaluations.

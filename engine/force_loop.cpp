@@ -539,12 +539,18 @@ class Kernel {
       work_tan += r.ft0 * sdx + r.ft1 * sdy + r.ft2 * sdz;
     }
     work_tan += tx * sax + ty * say + tz * saz;
-    const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
-    const V nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
-    const V pending = 0.5 * (fx * (dt * vx + nm * fx) + fy * (dt * vy + nm * fy) + fz * (dt * vz + nm * fz)) +
-                      0.5 * (tx * (dt * wx + ni * tx) + ty * (dt * wy + ni * ty) + tz * (dt * wz + ni * tz));
-    const V telescoping =
-        0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
+    // The budget's pending half and telescoping term describe the state
+    // after this evaluation; with drift_next nothing can read that state
+    // (Simulation::observe and checkpoints refuse to), and the next
+    // evaluation's take their place: left at 0 (kernel_ab: 1.00 to 1.02).
+    V pending{}, telescoping{};
+    if (!req_.drift_next) {
+      const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
+      const V nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
+      pending = 0.5 * (fx * (dt * vx + nm * fx) + fy * (dt * vy + nm * fy) + fz * (dt * vz + nm * fz)) +
+                0.5 * (tx * (dt * wx + ni * tx) + ty * (dt * wy + ni * ty) + tz * (dt * wz + ni * tz));
+      telescoping = 0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
+    }
     if (req_.kick) {  // the closing half kick of velocity Verlet
       const V kick_m = in.kick_m, kick_i = in.kick_i;
       V nvx = live ? vxi + kick_m * fx : vxi, nvy = live ? vyi + kick_m * fy : vyi,

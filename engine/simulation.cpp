@@ -142,6 +142,9 @@ void Simulation::account(const EnergyTally& tally) {
 
 void Simulation::check_health(const EnergyTally& tally) const {
   const double min_diameter = grains.size() > 0 ? 2.0 * list.min_radius() : 1.0;
+  // The works are non-finite whenever a force or torque is (each part's is
+  // F . s with s a function of the total force); telescoping is 0 on fused
+  // steps.
   const bool finite = std::isfinite(tally.work_total()) && std::isfinite(tally.telescoping);
   if (finite && tally.max_overlap <= settings.runaway_overlap * min_diameter) return;  // every step: keep it cheap
   std::ostringstream why;
