@@ -15,6 +15,17 @@ void FlowReference::reset(std::size_t n, double reach_of_pairs) {
   for (std::vector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->assign(n, 0.0f);
 }
 
+FlowReference FlowReference::take_profile() {
+  FlowReference p;
+  p.z_min = z_min;
+  p.layer = layer;
+  p.vx = std::move(vx);
+  p.vy = std::move(vy);
+  p.vz = std::move(vz);
+  p.drifts = drifts;
+  return p;
+}
+
 void FlowReference::fit(const GrainStore& g, double thickness, const FlowReference& previous, double age) {
   const std::size_t n = g.size();
   if (n == 0 || !(thickness > 0.0)) return;

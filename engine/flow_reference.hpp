@@ -30,6 +30,7 @@
 #include <vector>
 
 #include "engine/grain_store.hpp"
+#include "engine/simd8.hpp"
 
 namespace plugflow {
 
@@ -61,6 +62,10 @@ struct FlowReference {
   // the change from `previous` (the list before this build, `age` =
   // its drifts times dt; 0: A = 0).
   void fit(const GrainStore& grains, double thickness, const FlowReference& previous, double age);
+  // What fit() needs of the list before a build: the velocity profile,
+  // moved out, and the list's age (the per-grain arrays stay, for the
+  // build's reset() to reuse).
+  FlowReference take_profile();
   // grain_v and grain_a from the profiles and z_built (after fit, or after
   // a restart restored the profiles).
   void assign(const GrainStore& grains);
@@ -80,6 +85,18 @@ struct FlowReference {
   static double since_build_a(std::int64_t drifts, double dt) {
     const double t = static_cast<double>(drifts) * dt;
     return 0.5 * t * t;
+  }
+
+  // |d - (cv u + ca a)|^2: a grain's displacement d against cv V + ca A at
+  // its build height (u, a: grain_v, grain_a), on doubles or simd8::V. In
+  // explicit FMAs, so that the kernel's fused drift and kick_and_drift()
+  // measure it bit for bit alike.
+  template <class T>
+  static T off_sq(T dx, T dy, T dz, T ux, T uy, T uz, T ax, T ay, T az, double cv, double ca) {
+    using simd8::fma;
+    const T v = T{} + cv, a = T{} + ca;
+    const T ox = dx - fma(a, ax, v * ux), oy = dy - fma(a, ay, v * uy), oz = dz - fma(a, az, v * uz);
+    return fma(ox, ox, fma(oy, oy, oz * oz));
   }
 
  private:

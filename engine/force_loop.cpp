@@ -312,14 +312,13 @@ class Kernel {
       for (int l = 0; l < simd8::kLanes; ++l) t.contacts += contacts[l];
       t.beyond_skin = beyond_skin;
       t.rows_skipped = rows_skipped;
-      double drift_sq = 0.0;
-      for (int l = 0; l < simd8::kLanes; ++l) drift_sq = std::max(drift_sq, max_drift_sq[l]);
-      t.max_drift = std::sqrt(drift_sq);
-      double shift_off_sq = 0.0, drift_off_sq = 0.0;
+      double drift_sq = 0.0, shift_off_sq = 0.0, drift_off_sq = 0.0;
       for (int l = 0; l < simd8::kLanes; ++l) {
+        drift_sq = std::max(drift_sq, max_drift_sq[l]);
         shift_off_sq = std::max(shift_off_sq, max_shift_off_sq[l]);
         drift_off_sq = std::max(drift_off_sq, max_drift_off_sq[l]);
       }
+      t.max_drift = std::sqrt(drift_sq);
       t.max_shift_off = std::sqrt(shift_off_sq);
       t.max_drift_off = std::sqrt(drift_off_sq);
       return t;
@@ -581,12 +580,10 @@ class Kernel {
                 uz = lanes(flow.grain_vz.data(), i0, valid);
         const V ax = lanes(flow.grain_ax.data(), i0, valid), ay = lanes(flow.grain_ay.data(), i0, valid),
                 az = lanes(flow.grain_az.data(), i0, valid);
-        const V ox = dx - (shift_cv_ * ux + shift_ca_ * ax), oy = dy - (shift_cv_ * uy + shift_ca_ * ay),
-                oz = dz - (shift_cv_ * uz + shift_ca_ * az);
-        t.max_shift_off_sq = simd8::max(t.max_shift_off_sq, ox * ox + oy * oy + oz * oz);
-        const V ex = mx - (dt * ux + step_ca_ * ax), ey = my - (dt * uy + step_ca_ * ay),
-                ez = mz - (dt * uz + step_ca_ * az);
-        t.max_drift_off_sq = simd8::max(t.max_drift_off_sq, ex * ex + ey * ey + ez * ez);
+        t.max_shift_off_sq = simd8::max(
+            t.max_shift_off_sq, FlowReference::off_sq(dx, dy, dz, ux, uy, uz, ax, ay, az, shift_cv_, shift_ca_));
+        t.max_drift_off_sq = simd8::max(
+            t.max_drift_off_sq, FlowReference::off_sq(mx, my, mz, ux, uy, uz, ax, ay, az, dt, step_ca_));
       }
       put3(scratch_.vx, scratch_.vy, scratch_.vz, i0, valid, nvx, nvy, nvz);
       put3(scratch_.wx, scratch_.wy, scratch_.wz, i0, valid, nwx, nwy, nwz);

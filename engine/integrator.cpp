@@ -81,8 +81,8 @@ DriftExtent kick_and_drift(GrainStore& g, FlowReference& flow, double dt, double
     if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     if (frozen[i]) {  // where it was built; V need not vanish there
-      const double ox = cv * ux[i] + ca * ax[i], oy = cv * uy[i] + ca * ay[i], oz = cv * uz[i] + ca * az[i];
-      off_sq = std::max(off_sq, ox * ox + oy * oy + oz * oz);
+      off_sq = std::max(off_sq, FlowReference::off_sq(0.0, 0.0, 0.0, double{ux[i]}, double{uy[i]}, double{uz[i]},
+                                                      double{ax[i]}, double{ay[i]}, double{az[i]}, cv, ca));
       continue;
     }
     const double kick_m = half_kick_per_force(dt, mass[i]);
@@ -98,9 +98,8 @@ DriftExtent kick_and_drift(GrainStore& g, FlowReference& flow, double dt, double
     wz[i] = std::fma(kick_i, tz[i], wz[i]);
     const double dx = x[i] - x_built[i], dy = y[i] - y_built[i], dz = z[i] - z_built[i];
     exceeded |= beyond_skin(dx, dy, dz, skin) ? 1 : 0;
-    const double ox = dx - (cv * ux[i] + ca * ax[i]), oy = dy - (cv * uy[i] + ca * ay[i]),
-                 oz = dz - (cv * uz[i] + ca * az[i]);
-    off_sq = std::max(off_sq, ox * ox + oy * oy + oz * oz);
+    off_sq = std::max(off_sq, FlowReference::off_sq(dx, dy, dz, double{ux[i]}, double{uy[i]}, double{uz[i]},
+                                                    double{ax[i]}, double{ay[i]}, double{az[i]}, cv, ca));
   }
   ++flow.drifts;
   return {exceeded != 0, std::sqrt(off_sq)};

@@ -356,53 +356,62 @@ std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& bo
   return order;
 }
 
+void NeighbourList::permute_slots(std::size_t i, const std::uint32_t* from) {
+  const std::size_t listed = count[i];
+  auto permute = [&](auto& field) {
+    using T = std::decay_t<decltype(field[0])>;
+    T held[64];  // a step allocates nothing (more slots than that: only with very unequal sizes)
+    std::vector<T> spill;
+    T* copy = listed <= 64 ? held : (spill.resize(listed), spill.data());
+    for (std::size_t k = 0; k < listed; ++k) copy[k] = field[slot(i, from[k])];
+    for (std::size_t k = 0; k < listed; ++k) field[slot(i, k)] = copy[k];
+  };
+  permute(neighbour);
+  permute(ux);
+  permute(uy);
+  permute(uz);
+  permute(flags);
+  if (!meff.empty()) permute(meff);
+  if (track_begins) {
+    permute(begin_step);
+    permute(begin_height);
+  }
+}
+
 void NeighbourList::reorder(const GrainStore& grains, const Box& box) {
   const std::size_t n = count.size();
-  const bool with_meff = !meff.empty();
 #pragma omp parallel if (n > parallel_threshold())
   {
-    struct Slot {
+    struct Key {
       double rsq;
       std::int64_t id;
-      std::uint32_t j;
-      double ux, uy, uz, meff, begin_height;
-      std::int64_t begin_step;
-      std::uint8_t flags;
     };
-    Slot on_stack[64];  // a step allocates nothing (more slots than that: only with very unequal sizes)
-    std::vector<Slot> spill;
+    Key keys_on_stack[64];
+    std::uint32_t from_on_stack[64];
+    std::vector<Key> key_spill;
+    std::vector<std::uint32_t> from_spill;
 #pragma omp for schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t listed = count[i];
       if (listed < 2) continue;
-      if (listed > 64 && spill.size() < listed) spill.resize(listed);
-      Slot* slots = listed <= 64 ? on_stack : spill.data();
+      if (listed > 64 && key_spill.size() < listed) {
+        key_spill.resize(listed);
+        from_spill.resize(listed);
+      }
+      Key* keys = listed <= 64 ? keys_on_stack : key_spill.data();
+      std::uint32_t* from = listed <= 64 ? from_on_stack : from_spill.data();
       for (std::size_t k = 0; k < listed; ++k) {
-        const std::size_t s = slot(i, k);
-        const std::uint32_t j = neighbour[s];
+        const std::uint32_t j = neighbour[slot(i, k)];
         const double dx = near_image(grains.x[i] - grains.x[j], box.lx);
         const double dy = near_image(grains.y[i] - grains.y[j], box.ly);
         const double dz = grains.z[i] - grains.z[j];
-        slots[k] = {dx * dx + dy * dy + dz * dz, grains.id[j], j, ux[s], uy[s], uz[s],
-                    with_meff ? meff[s] : 0.0, track_begins ? begin_height[s] : 0.0,
-                    track_begins ? begin_step[s] : -1, flags[s]};
+        keys[k] = {dx * dx + dy * dy + dz * dz, grains.id[j]};
+        from[k] = static_cast<std::uint32_t>(k);
       }
-      std::sort(slots, slots + listed,
-                [](const Slot& a, const Slot& b) { return a.rsq != b.rsq ? a.rsq < b.rsq : a.id < b.id; });
-      for (std::size_t k = 0; k < listed; ++k) {
-        const std::size_t s = slot(i, k);
-        const Slot& t = slots[k];
-        neighbour[s] = t.j;
-        ux[s] = t.ux;
-        uy[s] = t.uy;
-        uz[s] = t.uz;
-        if (with_meff) meff[s] = t.meff;
-        if (track_begins) {
-          begin_height[s] = t.begin_height;
-          begin_step[s] = t.begin_step;
-        }
-        flags[s] = t.flags;
-      }
+      std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
+        return keys[a].rsq != keys[b].rsq ? keys[a].rsq < keys[b].rsq : keys[a].id < keys[b].id;
+      });
+      permute_slots(i, from);
     }
   }
   forget_clearances();
@@ -423,39 +432,21 @@ void NeighbourList::restore_order(const std::vector<std::uint32_t>& order) {
   if (order.size() != slot_count()) throw std::invalid_argument("NeighbourList::restore_order: another list's order");
   std::vector<std::size_t> first(count.size() + 1, 0);  // grain i's partners: order[first[i] .. first[i + 1])
   for (std::size_t i = 0; i < count.size(); ++i) first[i + 1] = first[i] + count[i];
-  const bool with_meff = !meff.empty();
   bool mismatch = false;
 #pragma omp parallel if (count.size() > parallel_threshold())
   {
-    std::vector<std::size_t> from;
+    std::vector<std::uint32_t> from;
     bool bad = false;
 #pragma omp for schedule(static)
     for (std::size_t i = 0; i < count.size(); ++i) {
-      const std::size_t listed = count[i];
+      const auto listed = static_cast<std::uint32_t>(count[i]);
       from.assign(listed, listed);
-      for (std::size_t k = 0; k < listed; ++k)  // a few slots: a scan each
-        for (std::size_t m = 0; m < listed; ++m)
+      for (std::uint32_t k = 0; k < listed; ++k)  // a few slots: a scan each
+        for (std::uint32_t m = 0; m < listed; ++m)
           if (neighbour[slot(i, m)] == order[first[i] + k]) from[k] = m;
       if (std::count(from.begin(), from.end(), listed) != 0) bad = true;
       if (bad) continue;
-      auto permute = [&](auto& field) {
-        using T = std::decay_t<decltype(field[0])>;
-        T held[64];
-        std::vector<T> spill;
-        T* copy = listed <= 64 ? held : (spill.resize(listed), spill.data());
-        for (std::size_t k = 0; k < listed; ++k) copy[k] = field[slot(i, from[k])];
-        for (std::size_t k = 0; k < listed; ++k) field[slot(i, k)] = copy[k];
-      };
-      permute(neighbour);
-      permute(ux);
-      permute(uy);
-      permute(uz);
-      permute(flags);
-      if (with_meff) permute(meff);
-      if (track_begins) {
-        permute(begin_step);
-        permute(begin_height);
-      }
+      permute_slots(i, from.data());
     }
     if (bad) {
 #pragma omp atomic write

@@ -131,6 +131,10 @@ class NeighbourList {
   void lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
                         const ContactTable& history);
 
+  // Grain i's slot k takes what its slot from[k] held, in every per-slot
+  // field (reorder, restore_order).
+  void permute_slots(std::size_t i, const std::uint32_t* from);
+
   // Slot s holds a contact: the pair's representative, engaged.
   bool holds(std::size_t s) const { return (flags[s] & kSpeaks) && (flags[s] & kEngaged); }
 

@@ -32,13 +32,7 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
 
 void Simulation::rebuild() {
   release_force_buffers();  // stale between steps; the history table takes their memory
-  FlowReference previous_flow;  // its profiles (the per-grain velocities are not needed)
-  previous_flow.vx = std::move(list.flow.vx);
-  previous_flow.vy = std::move(list.flow.vy);
-  previous_flow.vz = std::move(list.flow.vz);
-  previous_flow.z_min = list.flow.z_min;
-  previous_flow.layer = list.flow.layer;
-  previous_flow.drifts = list.flow.drifts;
+  const FlowReference previous_flow = list.flow.take_profile();  // A is fitted from it after the build
   const ContactTable history = list.extract_history(grains);
   for (std::size_t i = 0; i < grains.size(); ++i) {
     grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
@@ -56,7 +50,8 @@ void Simulation::rebuild() {
   grains.y_built = grains.y;
   grains.z_built = grains.z;
   if (settings.list_follows_flow)  // layers as thick as the list's cells; A from the list before
-    list.flow.fit(grains, list.flow.pair_reach, previous_flow, static_cast<double>(previous_flow.drifts) * settings.dt);
+    list.flow.fit(grains, list.flow.pair_reach, previous_flow,
+                  FlowReference::since_build_v(previous_flow.drifts, settings.dt));
 }
 
 bool Simulation::list_expired(const DriftExtent& extent) {
@@ -100,7 +95,7 @@ void Simulation::restore_list(const ContactTable& history, const FlowReference& 
   list.build(grains, box, interaction_reach(), settings.skin, history);
   list.set_builds(builds);
   list.restore_order(slot_order);
-  const double pair_reach = list.flow.pair_reach;
+  const double pair_reach = list.flow.pair_reach;  // this build's: a format-2 checkpoint has none
   list.flow = flow;
   list.flow.pair_reach = pair_reach;
   list.flow.assign(grains);
