@@ -9,6 +9,8 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstring>
+#include <stdexcept>
 #include <type_traits>
 #include <utility>
 
@@ -56,6 +58,7 @@ struct Laws {
   double kt, gamma_t, mu, reach;
 };
 
+constexpr std::uint64_t kHeldInEveryByte = 0x0101010101010101ull * NeighbourList::kHeld;
 constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work of a thread and of the tallies (32: a share moves by 256 grains)
 
 // The force kernel. Each group of 8 consecutive grains runs as one
@@ -66,6 +69,8 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 //     (gathers of the 8 partners' positions). Rows where no lane touches,
 //     none is in the cohesive reach and none holds history stop here; the
 //     others keep dx, dy, dz, r^2 in a per-thread L1 buffer (RowGeometry).
+//     Rows that held history are kept without those tests (a branch on
+//     their flag bytes: kernel_ab 0.96 to 0.98 at A = 0, 0.99 at A = 0.8).
 //  2. those rows: the normal, cohesive and tangential forces and the
 //     history of the slot, all in the orientation i -> j. The two slots of
 //     a pair compute the same arithmetic on negated inputs, so they hold
@@ -97,7 +102,9 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // kUniform: every grain has the radius list.uniform_radius() and the mass
 // list.uniform_mass() (the paper's monodisperse grains): constants instead
 // of gathers and of the per-slot effective mass, with the same values.
-template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform, bool kAdvance>
+// kFused: ForceRequest::drift_next (then never kMeasure or kVirial, always
+// kAdvance and a kick), so that the fused step's code has no test of it.
+template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform, bool kAdvance, bool kFused>
 class Kernel {
  public:
   Kernel(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in, const ForceRequest& req,
@@ -128,7 +135,7 @@ class Kernel {
     const std::size_t deepest = std::max<std::size_t>(1, list_.max_depth());
     if (req_.kick)
       for (std::vector<double>* v : scratch_.velocity_buffers()) v->resize(n);
-    if (req_.kick && req_.drift_next)
+    if constexpr (kFused)
       for (std::vector<double>* v : scratch_.position_buffers()) v->resize(n);
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
@@ -167,7 +174,7 @@ class Kernel {
         for (std::size_t b; (b = scratch_.claims.take_back((me + other) % team)) != ShareClaims::kNone;) run_block(b);
     }
     scratch_.split.update();
-    if (req_.kick && req_.drift_next) {
+    if constexpr (kFused) {
       std::swap(g_.x, scratch_.x);
       std::swap(g_.y, scratch_.y);
       std::swap(g_.z, scratch_.z);
@@ -185,7 +192,7 @@ class Kernel {
     // Each listed pair's separation shrank by at most the drift of both
     // grains (the margin: the drift's own round-off, far below it), or by
     // the bound against the mean flow (FlowReference), whichever is less.
-    if (req_.kick && req_.drift_next) {
+    if constexpr (kFused) {
       list_.travel +=
           std::min(2.0 * total.max_drift * (1.0 + 1e-12), list_.flow.spread(total.max_drift_off, req_.dt, step_ca_));
       ++list_.flow.drifts;
@@ -382,17 +389,26 @@ class Kernel {
       const V dy = Box::image_near(yi - simd8::gather(py, j), ly);
       const V dz = zi - simd8::gather(pz, j);
       const V rsq = dx * dx + dy * dy + dz * dz;
-      const V radsum = kUniform ? ri + ri : ri + simd8::gather(prad, j);
-      const RowState row = classify(real, k, rsq, radsum, pflags + s0);
-      // Without a branch on the geometry (it would wait for the gathers and
-      // mispredict at every switch between full and skipped rows): the row
-      // is written in any case and kept if it needs the full path.
-      const bool needs_full = simd8::any(row.touching | row.in_reach | row.held);
       rows[full].dx = dx;
       rows[full].dy = dy;
       rows[full].dz = dz;
       rows[full].rsq = rsq;
       rows[full].k = k;
+      // A row where some lane held history at the last evaluation goes to
+      // pass 2 whatever its geometry: a branch on its flag bytes (loaded
+      // long before the gathers arrive), past the tests below.
+      std::uint64_t flag_bytes;
+      std::memcpy(&flag_bytes, pflags + s0, sizeof flag_bytes);
+      if (flag_bytes & kHeldInEveryByte) {
+        ++full;
+        continue;
+      }
+      const V radsum = kUniform ? ri + ri : ri + simd8::gather(prad, j);
+      const RowState row = classify(real, k, rsq, radsum, pflags + s0);
+      // Without a branch on the geometry (it would wait for the gathers and
+      // mispredict at every switch between full and skipped rows): the row
+      // is written in any case and kept if it needs the full path.
+      const bool needs_full = simd8::any(row.touching | row.in_reach);
       full += needs_full ? 1 : 0;
       // A row that needs nothing now: its clearance, a lower bound of the
       // smallest gap beyond the reach of its lanes (r from the 14-bit
@@ -511,7 +527,7 @@ class Kernel {
             gz = live ? mi * req_.gravity[2] : V{};
     const V fx = fx_pairs + gx, fy = fy_pairs + gy, fz = fz_pairs + gz;
     const V tx = nftx * -radius, ty = nfty * -radius, tz = nftz * -radius;
-    if (!req_.drift_next) {  // else the next opening kick is taken here and nothing reads them
+    if constexpr (!kFused) {  // else the next opening kick is taken here and nothing reads them
       put3(g.fx, g.fy, g.fz, i0, valid, fx, fy, fz);
       put3(g.tx, g.ty, g.tz, i0, valid, tx, ty, tz);
     }
@@ -524,26 +540,30 @@ class Kernel {
     const V inv_m = in.inv_m, inv_i = in.inv_i;
     const double half = setup ? 0.5 : 1.0;
     const V cm = 0.5 * dt * dt * inv_m, ci = 0.5 * dt * dt * inv_i;
-    const V sdx = half * (dt * vx + cm * fx), sdy = half * (dt * vy + cm * fy), sdz = half * (dt * vz + cm * fz);
-    const V sax = half * (dt * wx + ci * tx), say = half * (dt * wy + ci * ty), saz = half * (dt * wz + ci * tz);
-    const V work_gravity = gx * sdx + gy * sdy + gz * sdz;
+    // In explicit FMAs: as written, GCC contracts them differently in the
+    // fused step's kernel and the plain one, and the works differed by an
+    // ulp between a run and its restart (which ends on a plain step).
+    using simd8::fma;
+    const V sdx = half * fma(cm, fx, dt * vx), sdy = half * fma(cm, fy, dt * vy), sdz = half * fma(cm, fz, dt * vz);
+    const V sax = half * fma(ci, tx, dt * wx), say = half * fma(ci, ty, dt * wy), saz = half * fma(ci, tz, dt * wz);
+    const V work_gravity = fma(gz, sdz, fma(gy, sdy, gx * sdx));
     // Pass 3: each part's work, F_part,ij . s_i summed over the full rows.
     V work_spring{}, work_damp{}, work_coh{}, work_tan{};
     for (std::size_t q = 0; q < full; ++q) {
       const RowGeometry& r = rows[q];
-      const V along = (r.dx * r.rinv) * sdx + (r.dy * r.rinv) * sdy + (r.dz * r.rinv) * sdz;  // n . s_i
-      work_spring += r.f_spring * along;
-      work_damp += r.f_damp * along;
-      if constexpr (Cohesion::enabled) work_coh += r.f_coh * along;
-      work_tan += r.ft0 * sdx + r.ft1 * sdy + r.ft2 * sdz;
+      const V along = fma(r.dz * r.rinv, sdz, fma(r.dy * r.rinv, sdy, (r.dx * r.rinv) * sdx));  // n . s_i
+      work_spring = fma(r.f_spring, along, work_spring);
+      work_damp = fma(r.f_damp, along, work_damp);
+      if constexpr (Cohesion::enabled) work_coh = fma(r.f_coh, along, work_coh);
+      work_tan = fma(r.ft2, sdz, fma(r.ft1, sdy, fma(r.ft0, sdx, work_tan)));
     }
-    work_tan += tx * sax + ty * say + tz * saz;
+    work_tan = fma(tz, saz, fma(ty, say, fma(tx, sax, work_tan)));
     // The budget's pending half and telescoping term describe the state
     // after this evaluation; with drift_next nothing can read that state
     // (Simulation::observe and checkpoints refuse to), and the next
     // evaluation's take their place: left at 0 (kernel_ab: 1.00 to 1.02).
     V pending{}, telescoping{};
-    if (!req_.drift_next) {
+    if constexpr (!kFused) {
       const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
       const V nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
       pending = 0.5 * (fx * (dt * vx + nm * fx) + fy * (dt * vy + nm * fy) + fz * (dt * vz + nm * fz)) +
@@ -556,7 +576,7 @@ class Kernel {
         nvz = live ? vzi + kick_m * fz : vzi;
       V nwx = live ? wxi + kick_i * tx : wxi, nwy = live ? wyi + kick_i * ty : wyi,
         nwz = live ? wzi + kick_i * tz : wzi;
-      if (req_.drift_next) {  // kick_and_drift() of the next step, bit for bit (explicit FMAs in both)
+      if constexpr (kFused) {  // kick_and_drift() of the next step, bit for bit (explicit FMAs in both)
         using simd8::fma;
         const V step = simd8::broadcast(dt);
         nvx = live ? fma(kick_m, fx, nvx) : nvx;
@@ -650,11 +670,24 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
   // Kernels are specialised so that a scene without cohesion, tangential
   // damping or size dispersion runs code that does not evaluate them at all.
   ForceScratch& scratch = force_scratch();
+  if (request.drift_next) {
+    if (request.measure || request.virial || !request.advance_history || !request.kick)
+      throw std::logic_error("compute_forces: drift_next with a measure, a virial, no kick or no history step");
+    return with_flags(
+        [&](auto cohesive, auto damped, auto uniform) {
+          using Cohesion = std::conditional_t<decltype(cohesive)::value, laws::GaussianCohesion, laws::NoCohesion>;
+          return Kernel<Cohesion, decltype(damped)::value, false, false, decltype(uniform)::value, true, true>(
+                     grains, list, box, laws_in, request, scratch)
+              .run();
+        },
+        p.has_cohesion(), p.has_tangential_damping(), list.one_kind());
+  }
   return with_flags(
       [&](auto cohesive, auto damped, auto measure, auto virial, auto uniform, auto advance) {
         using Cohesion = std::conditional_t<decltype(cohesive)::value, laws::GaussianCohesion, laws::NoCohesion>;
         return Kernel<Cohesion, decltype(damped)::value, decltype(measure)::value, decltype(virial)::value,
-                      decltype(uniform)::value, decltype(advance)::value>(grains, list, box, laws_in, request, scratch)
+                      decltype(uniform)::value, decltype(advance)::value, false>(grains, list, box, laws_in, request,
+                                                                                  scratch)
             .run();
       },
       p.has_cohesion(), p.has_tangential_damping(), request.measure, request.virial != nullptr,

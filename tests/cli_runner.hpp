@@ -51,6 +51,7 @@ struct ScratchDir {
     std::filesystem::create_directories(path);
   }
   ~ScratchDir() {
+    if (std::getenv("PLUGFLOW_KEEP_SCRATCH")) return;  // to look at a failed test's files
     std::error_code ec;
     std::filesystem::remove_all(path, ec);
   }

@@ -56,7 +56,9 @@ const GrainStore& settled_pile(bool polydisperse) {
 
 // Tilts the settled pile to 24 degrees and runs it for `steps`.
 // fused: most steps take the next step's opening kick and drift in the
-// force pass (Simulation::advance's drift_next), every 7th and the last not.
+// force pass (Simulation::advance's drift_next), every 7th and the last not;
+// else every step measures (a kernel of its own: the budget's arithmetic
+// must not depend on which kernel took a step).
 std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion,
                              bool polydisperse = false, bool fused = false, std::int64_t* builds = nullptr,
                              double skin = 0.0) {
@@ -74,11 +76,15 @@ std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, doub
     sim.grains.permute(order);
   }
   sim.setup();
-  for (std::int64_t k = 1; k <= steps; ++k) sim.advance(k == steps, nullptr, fused && k != steps && k % 7 != 0);
+  for (std::int64_t k = 1; k <= steps; ++k) {
+    const bool plain = !fused || k == steps || k % 7 == 0;
+    sim.advance(!fused || k == steps, nullptr, !plain);
+  }
   if (builds) *builds = sim.list.builds();
   std::vector<double> s = state_by_id(sim);
   const Observables o = sim.observe();
-  for (double v : {o.kinetic_translational, o.work_gravity, o.dissipation_normal, o.dissipation_friction,
+  for (double v : {o.kinetic_translational, o.kinetic_rotational, o.work_gravity, o.work_normal_spring,
+                   o.work_tangential, o.work_cohesion, o.dissipation_normal, o.dissipation_friction,
                    o.budget_residual})
     s.push_back(v);
   CHECK(2 * o.contacts > static_cast<std::int64_t>(sim.grains.mobile_count()));  // dense: ~0.9 contacts per grain

@@ -41,6 +41,7 @@ bool same_hdf5(const fs::path& a, const fs::path& b) {
 // budget), the same dump (every frame and observables row) and the same
 // contact log (every ended contact, none lost or written twice).
 void check_same_run(const fs::path& reference, const fs::path& other) {
+  INFO("the run in " << other.string());
   CHECK(read_file((other / "run_state").string()) == "finished\n");
   const std::string a = final_checkpoint(reference), b = final_checkpoint(other);
   REQUIRE(!a.empty());
@@ -100,11 +101,20 @@ TEST_CASE("restart: SIGTERM, then resume with 1 or 2 threads, ends bitwise like 
   check_same_run(reference, dir.path / "one");
   for (const std::string threads : {"1", "2"}) {
     const fs::path run = dir.path / ("term" + threads);
-    const int status = interrupt({"run", scene("dense_pile.toml"), "-o", run.string(), "--threads", "2"},
-                                 dir.path / "log.txt", halfway(), SIGTERM);
-    CHECK(status == 0);
-    const std::string state = read_file((run / "run_state").string());
-    CHECK((state == "interrupted\n" || state == "finished\n"));
+    // Halfway by the reference's time; if the run is faster now (the
+    // reference was timed under another load) and finishes first, again
+    // with half the delay.
+    std::string state;
+    auto delay = halfway();
+    for (int attempt = 0; attempt < 6; ++attempt, delay = std::max(delay / 2, std::chrono::milliseconds(50))) {
+      fs::remove_all(run);
+      const int status = interrupt({"run", scene("dense_pile.toml"), "-o", run.string(), "--threads", "2"},
+                                   dir.path / "log.txt", delay, SIGTERM);
+      CHECK(status == 0);
+      state = read_file((run / "run_state").string());
+      if (state != "finished\n") break;
+    }
+    CHECK(state == "interrupted\n");
     resume_to_end(run, threads);
     check_same_run(reference, run);
   }
