@@ -10,10 +10,13 @@
 namespace plugflow {
 
 namespace {
-// Throughput of the force loop on a dense chute, per thread, measured on the
-// 2-core reference machine with bench/ (grain-steps per second).
-// bench/README.md: 1.4e7 to 1.9e7 on the A = 0 chute with one thread, 1.2e7 at A = 0.8.
-constexpr double kGrainStepsPerSecondPerThread = 1.2e7;
+// Throughput of a dense chute run, per thread, measured on the 2-core
+// reference machine with bench/ (grain-steps per second; session 9):
+// 2.0e7 to 2.9e7 at A = 0 with one thread (bench/README.md: vs LAMMPS and
+// scaling; the lower end flowing, with list builds), 1.5e7 to 1.7e7 with
+// cohesion (A = 0.8 on chute_20000, and the demo). The lower ends.
+constexpr double kGrainStepsPerSecondPerThread = 2.0e7;
+constexpr double kCohesiveGrainStepsPerSecondPerThread = 1.5e7;
 // A dense packing lists about 9 neighbours per grain within 1 + skin
 // (g(r) peaks at contact); the cohesive reach adds a few.
 constexpr double kNeighboursPerGrain = 10.0;
@@ -53,7 +56,8 @@ SceneEstimates estimate(const Scene& s, std::int64_t imported_grains, int thread
                       6 * sizeof(float);
   e.memory_bytes = e.bytes_per_grain * static_cast<double>(e.grains);
   e.grain_steps = static_cast<double>(e.grains) * static_cast<double>(e.settle_steps + s.steps);
-  e.seconds_estimate = e.grain_steps / (kGrainStepsPerSecondPerThread * e.threads);
+  e.rate_per_thread = s.contact.has_cohesion() ? kCohesiveGrainStepsPerSecondPerThread : kGrainStepsPerSecondPerThread;
+  e.seconds_estimate = e.grain_steps / (e.rate_per_thread * e.threads);
   return e;
 }
 
@@ -84,7 +88,7 @@ void print_estimates(std::ostream& out, const Scene& s, const SceneEstimates& e)
   out << "run time        ~" << e.seconds_estimate / 3600.0 << " h on " << e.threads << " thread(s) for "
       << e.grain_steps << " grain-steps (" << (e.settle_steps > 0 ? "settling at most " : "") ;
   if (e.settle_steps > 0) out << e.settle_steps << " + ";
-  out << s.steps << " flow steps; assumes " << kGrainStepsPerSecondPerThread << " grain-steps/s per thread)\n";
+  out << s.steps << " flow steps; assumes " << e.rate_per_thread << " grain-steps/s per thread)\n";
   if (s.until_steady)
     out << "until steady    stops once steady for run.sample_time = " << s.sample_time
         << " tau (or at rest), at most run.steps; test: window " << s.steady_window << " tau, " << s.steady_sigmas

@@ -16,6 +16,7 @@ struct SceneEstimates {
   std::int64_t settle_steps = 0;  // at most
   double bytes_per_grain = 0, memory_bytes = 0;
   double grain_steps = 0, seconds_estimate = 0;
+  double rate_per_thread = 0;  // grain-steps/s the estimate assumes
   int threads = 1;
 };
 
