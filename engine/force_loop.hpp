@@ -36,7 +36,9 @@ struct ForceRequest {
   // stored), and the tally says whether a grain moved beyond skin / 2 of
   // its position at the last list build and how far the grains are from
   // the list's mean flow (Simulation::advance decides on a rebuild; the
-  // drift counts in list.flow.drifts).
+  // drift counts in list.flow.drifts). Only with kick and advance_history
+  // and without measure or virial (nothing reads that state): the fused
+  // step has kernels of its own (compute_forces throws otherwise).
   bool drift_next = false;
   double skin = 0.0;
   std::vector<double>* virial = nullptr;  // if set: 9 per grain, sum_j r_ij (x) F_ij / 2
