@@ -147,18 +147,20 @@ PlugWidth measure_plug(const ProfileTable& table, const PlugOptions& options) {
   const auto& phic = table.column("phi");
   const auto& gdc = table.column("gdot");
   const auto phi_errc = table.column_or_zero("phi_err");
+  const auto gdot_errc = table.column_or_zero("gdot_err");
 
   // Slabs in increasing z, with finite z and phi.
   std::vector<std::size_t> order;
   for (std::size_t i = 0; i < table.rows(); ++i)
     if (std::isfinite(zc[i]) && std::isfinite(phic[i])) order.push_back(i);
   std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return zc[a] < zc[b]; });
-  std::vector<double> z, phi, phi_err, gdot;
+  std::vector<double> z, phi, phi_err, gdot, gdot_err;
   for (std::size_t i : order) {
     z.push_back(zc[i]);
     phi.push_back(phic[i]);
     phi_err.push_back(phi_errc[i]);
     gdot.push_back(gdc[i]);
+    gdot_err.push_back(gdot_errc[i]);
   }
   if (z.size() < 6) throw InputError(table.source + ": too few slabs (" + std::to_string(z.size()) + ") for a plug width");
 
@@ -264,7 +266,11 @@ PlugWidth measure_plug(const ProfileTable& table, const PlugOptions& options) {
   out.gdot_max = gmax;
   out.z_gdot_max = imax < below ? z[imax] : kNaN;
   const double thr = options.shear_fraction * gmax;
-  out.shear_found = gmax > 0 && imax < below;
+  // Shear counts only where it is resolved: a largest gdot within
+  // kShearSigmas of its error is the noise of a packing at rest.
+  const double gmax_err = imax < below && std::isfinite(gdot_err[imax]) ? gdot_err[imax] : 0.0;
+  out.gdot_max_err = gmax_err;
+  out.shear_found = gmax > 0 && imax < below && gmax > kShearSigmas * gmax_err;
   if (out.shear_found) {
     // Top of the shearing region: from the maximum up, the slabs with
     // gdot >= thr; z_shear interpolated to where gdot crosses thr above the

@@ -21,8 +21,10 @@
 //   the surface, the first slab from which gdot stays >= shear_fraction *
 //   gdot_max down to the slab of the maximum, interpolated linearly to where
 //   gdot crosses the threshold between it and the slab above;
-//   w_shear = surface - z_shear. With no positive gdot below the surface
-//   shear_found is false and w_shear is NaN.
+//   w_shear = surface - z_shear. With no positive gdot below the surface,
+//   or a largest gdot not above kShearSigmas times its error (gdot_err, if
+//   the table has it: the noise of a packing at rest), shear_found is false
+//   and w_shear is NaN.
 // - Predicted: w = A (1 - 1/e) / (ell sin theta) from the run's scene.toml.
 // - h, the thickness of the flowing layer, and h_source saying which:
 //     "phi"     h = surface - w_phi    (a volume-fraction step was found)
@@ -67,6 +69,9 @@ CurveFit fit_curve(const CurveModel& model, const std::vector<double>& x, const 
 
 // ---- plug width ------------------------------------------------------------
 
+// A shear rate counts as resolved above this many standard errors.
+inline constexpr double kShearSigmas = 3.0;
+
 struct PlugOptions {
   double shear_fraction = 0.1;  // gdot threshold as a fraction of its maximum
   double surface_margin = 3.0;  // d below the surface left out of the step fit
@@ -86,6 +91,7 @@ struct PlugWidth {
   // shear rate
   bool shear_found = false;  // some gdot > 0 below the surface
   double shear_fraction = 0.1, gdot_max = 0.0, z_gdot_max = 0.0, z_shear = 0.0, w_shear = 0.0;
+  double gdot_max_err = 0.0;  // gdot_err at the slab of gdot_max (0 if the table has none)
   // prediction and flowing layer
   double w_predicted = std::numeric_limits<double>::quiet_NaN();
   double h = 0.0;                 // flowing-layer thickness, see h_source

@@ -5,6 +5,7 @@
 
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -186,6 +187,39 @@ TEST_CASE("analysis fits: shear rate vanishing above a known height gives w_shea
     const PlugWidth p = measure_plug(t);
     CHECK(std::abs(p.w_shear - (p.surface - zp)) < 1.0);
   }
+}
+
+TEST_CASE("analysis fits: a packing at rest has no shear, so no w_shear (gdot within 3 sigma of its error)") {
+  // A settled pile without a step in phi: gdot is noise of either sign,
+  // its largest positive value about as large as its error.
+  const auto z = slab_centres(30);
+  std::vector<double> phi, gdot, gdot_err;
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  for (double zi : z) {
+    phi.push_back(0.58 * 0.5 * (1.0 - std::tanh((zi - 20.0) / 0.7)));
+    gdot.push_back(noise(rng));
+    gdot_err.push_back(0.01);
+  }
+  const double largest = *std::max_element(gdot.begin(), gdot.end());
+  REQUIRE(largest > 0.0);
+  REQUIRE(largest < 3.0 * 0.01);
+  auto table = [&](const std::vector<double>& err) {
+    return parse_profile_table(profiles_csv({{"z", z}, {"phi", phi}, {"gdot", gdot}, {"gdot_err", err}}, z.size()),
+                               "rest.csv");
+  };
+  const PlugWidth rest = measure_plug(table(gdot_err));
+  CHECK_FALSE(rest.step_found);
+  CHECK_FALSE(rest.shear_found);
+  CHECK(std::isnan(rest.w_shear));
+  CHECK(rest.h_source == "surface");
+  CHECK(rest.h == doctest::Approx(rest.surface));
+  CHECK(rest.gdot_max_err == 0.01);
+  // The same shear rates measured 100 times more precisely are resolved.
+  const PlugWidth sharp = measure_plug(table(std::vector<double>(z.size(), 1e-4)));
+  CHECK(sharp.shear_found);
+  CHECK(sharp.h_source == "shear");
+  CHECK(std::isfinite(sharp.w_shear));
 }
 
 TEST_CASE("analysis fits: predicted plug width is paper eq. 10") {

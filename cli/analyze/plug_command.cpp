@@ -42,6 +42,7 @@ nlohmann::json to_json(const std::string& dir, const analysis::PlugWidth& p) {
           {"phi_bulk", p.phi_bulk},
           {"z_shear", p.z_shear},
           {"gdot_max", p.gdot_max},
+          {"gdot_max_err", p.gdot_max_err},
           {"z_gdot_max", p.z_gdot_max},
           {"shear_fraction", p.shear_fraction}};
 }
@@ -54,15 +55,15 @@ void write_csv(const std::string& dir, const analysis::PlugWidth& p) {
   if (!out) throw InputError(path.string() + ": cannot write the file");
   out << "# h_source " << p.h_source << ": h = "
       << (p.h_source == "phi" ? "surface - w_phi" : p.h_source == "shear" ? "surface - w_shear (no volume-fraction step)"
-                                                                          : "surface (no step, no shear)")
+                                                                          : "surface (no step, no resolved shear)")
       << "\n";
   out << "w_phi,w_phi_err,w_shear,w_predicted,surface,h,step_found,z0,z0_err,step_width,phi_below,phi_above,phi_bulk,"
-         "z_shear,gdot_max,shear_fraction,shear_found,z_gdot_max\n";
+         "z_shear,gdot_max,shear_fraction,shear_found,z_gdot_max,gdot_max_err\n";
   out << format_number(p.w_phi) << ',' << format_number(p.w_phi_err) << ',' << format_number(p.w_shear) << ',' << format_number(p.w_predicted) << ','
       << format_number(p.surface) << ',' << format_number(p.h) << ',' << (p.step_found ? 1 : 0) << ',' << format_number(p.z0) << ','
       << format_number(p.z0_err) << ',' << format_number(p.step_width) << ',' << format_number(p.step_low) << ',' << format_number(p.step_high) << ','
       << format_number(p.phi_bulk) << ',' << format_number(p.z_shear) << ',' << format_number(p.gdot_max) << ',' << format_number(p.shear_fraction) << ','
-      << (p.shear_found ? 1 : 0) << ',' << format_number(p.z_gdot_max) << '\n';
+      << (p.shear_found ? 1 : 0) << ',' << format_number(p.z_gdot_max) << ',' << format_number(p.gdot_max_err) << '\n';
   if (!out) throw InputError(path.string() + ": write failed");
 }
 
@@ -96,7 +97,7 @@ Command add_plug(CLI::App& cmd) {
                       p.w_shear, p.w_predicted, p.surface, p.h, p.h_source.c_str(),
                       p.step_found ? ""
                       : p.shear_found ? "  (no volume-fraction step: h = surface - w_shear)"
-                                      : "  (no volume-fraction step and no shear: h = surface)");
+                                      : "  (no volume-fraction step and no shear above 3 sigma, as at rest: h = surface)");
       }
     } catch (const InputError& e) {
       std::cout.flush();
