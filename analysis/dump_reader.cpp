@@ -8,6 +8,7 @@
 #include <limits>
 #include <utility>
 
+#include "io/hdf5_read.hpp"
 #include "io/hdf5_support.hpp"
 #include "io/input_error.hpp"
 
@@ -20,81 +21,16 @@ namespace fs = std::filesystem;
 // HDF5's own error printing stays off while one is alive (we report our own).
 using hdf5::QuietErrors;
 
-herr_t keep_innermost(unsigned, const H5E_error2_t* err, void* out) {
-  if (err->desc != nullptr && err->desc[0] != '\0') *static_cast<std::string*>(out) = err->desc;
-  return 0;
-}
-
-// The innermost message of HDF5's error stack, for our messages.
-std::string hdf5_reason() {
-  std::string reason;
-  H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, keep_innermost, &reason);
-  return reason.empty() ? std::string("unknown HDF5 error") : reason;
-}
-
-// Owns one HDF5 identifier.
-class Handle {
- public:
-  Handle() = default;
-  Handle(hid_t id, herr_t (*close)(hid_t)) : id_(id), close_(close) {}
-  ~Handle() { reset(); }
-  Handle(Handle&& o) noexcept : id_(std::exchange(o.id_, H5I_INVALID_HID)), close_(o.close_) {}
-  Handle& operator=(Handle&& o) noexcept {
-    if (this != &o) {
-      reset();
-      id_ = std::exchange(o.id_, H5I_INVALID_HID);
-      close_ = o.close_;
-    }
-    return *this;
-  }
-  Handle(const Handle&) = delete;
-  Handle& operator=(const Handle&) = delete;
-  hid_t get() const { return id_; }
-  bool valid() const { return id_ >= 0; }
-  void reset() {
-    if (id_ >= 0 && close_ != nullptr) close_(id_);
-    id_ = H5I_INVALID_HID;
-  }
-
- private:
-  hid_t id_ = H5I_INVALID_HID;
-  herr_t (*close_)(hid_t) = nullptr;
-};
+using hdf5::Handle;
+using hdf5::dims_of;
+using hdf5::link_exists;
+using hdf5::open_dataset;
 
 struct Series {
   std::string name;  // e.g. "/particles/grains/position"
   Handle value, step, time;
   hsize_t width = 0;  // 0: [rows, N] (or [rows] for observables); else [rows, N, width]
 };
-
-bool link_exists(hid_t file, const std::string& name) {
-  // Check every component: H5Lexists fails (not false) on a missing parent.
-  std::size_t pos = 0;
-  while (true) {
-    pos = name.find('/', pos + 1);
-    const std::string part = name.substr(0, pos);
-    if (H5Lexists(file, part.c_str(), H5P_DEFAULT) <= 0) return false;
-    if (pos == std::string::npos) return true;
-  }
-}
-
-Handle open_dataset(hid_t file, const std::string& path, const std::string& name, const std::string& why) {
-  if (!link_exists(file, name))
-    throw InputError(path + ": dump.h5 has no " + name + ": " + why);
-  Handle d(H5Dopen2(file, name.c_str(), H5P_DEFAULT), H5Dclose);
-  if (!d.valid()) throw InputError(path + ": cannot open " + name + ": " + hdf5_reason());
-  return d;
-}
-
-std::vector<hsize_t> dims_of(hid_t dataset, const std::string& path, const std::string& name) {
-  Handle space(H5Dget_space(dataset), H5Sclose);
-  if (!space.valid()) throw InputError(path + ": cannot read the shape of " + name + ": " + hdf5_reason());
-  const int rank = H5Sget_simple_extent_ndims(space.get());
-  if (rank < 0) throw InputError(path + ": cannot read the shape of " + name + ": " + hdf5_reason());
-  std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
-  if (rank > 0) H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr);
-  return dims;
-}
 
 hsize_t rows_of(hid_t dataset, const std::string& path, const std::string& name) {
   const std::vector<hsize_t> d = dims_of(dataset, path, name);
@@ -107,14 +43,7 @@ template <class T>
 std::vector<T> read_rows(hid_t dataset, hsize_t rows, hid_t mem_type, const std::string& path,
                          const std::string& name) {
   std::vector<T> out(rows);
-  if (rows == 0) return out;
-  Handle fspace(H5Dget_space(dataset), H5Sclose);
-  const hsize_t start[1] = {0}, count[1] = {rows};
-  Handle mspace(H5Screate_simple(1, count, nullptr), H5Sclose);
-  if (!fspace.valid() || !mspace.valid() ||
-      H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, count, nullptr) < 0 ||
-      H5Dread(dataset, mem_type, mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)
-    throw InputError(path + ": cannot read " + name + ": " + hdf5_reason());
+  hdf5::read_rows(dataset, path, name, 0, rows, mem_type, out.data());
   return out;
 }
 
@@ -192,7 +121,7 @@ void read_frame_rows(const Series& s, std::size_t n, std::size_t k, hid_t mem_ty
       H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, count, nullptr) < 0 ||
       H5Dread(s.value.get(), mem_type, mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)
     throw InputError(path + ": cannot read frame " + std::to_string(k) + " of " + s.name + "/value: " +
-                     hdf5_reason());
+                     hdf5::reason_or_unknown());
 }
 
 }  // namespace
@@ -215,7 +144,7 @@ DumpReader::DumpReader(const std::string& where) : impl_(std::make_unique<Impl>(
   r.file = Handle(H5Fopen(r.path.c_str(), H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, fapl.get()), H5Fclose);
   // A dump from an older HDF5 file format cannot be opened SWMR: try plain.
   if (!r.file.valid()) r.file = Handle(H5Fopen(r.path.c_str(), H5F_ACC_RDONLY, fapl.get()), H5Fclose);
-  if (!r.file.valid()) throw InputError(r.path + ": cannot open the dump read-only: " + hdf5_reason());
+  if (!r.file.valid()) throw InputError(r.path + ": cannot open the dump read-only: " + hdf5::reason_or_unknown());
   const hid_t f = r.file.get();
   const std::string why = "expected the per-grain time series of a plugflow dump (SPEC 5)";
 
@@ -226,7 +155,7 @@ DumpReader::DumpReader(const std::string& where) : impl_(std::make_unique<Impl>(
       throw InputError(r.path + ": /particles/grains/box/edges must hold 3 values (lx, ly, 0)");
     double e[3] = {0, 0, 0};
     if (H5Dread(edges.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, e) < 0)
-      throw InputError(r.path + ": cannot read /particles/grains/box/edges: " + hdf5_reason());
+      throw InputError(r.path + ": cannot read /particles/grains/box/edges: " + hdf5::reason_or_unknown());
     r.lx = e[0];
     r.ly = e[1];
     if (!(r.lx > 0) || !(r.ly > 0))
