@@ -46,14 +46,18 @@ SceneEstimates estimate(const Scene& s, std::int64_t imported_grains, int thread
   if (s.contact.has_cohesion())
     e.plug_width = s.contact.cohesion_A * (1.0 - std::exp(-1.0)) /
                    (s.contact.cohesion_ell * std::sin(s.angle_deg * std::numbers::pi / 180.0));
-  // A slot (NeighbourList): partner index, history u, begin step and height, flags.
-  const double slot_bytes = sizeof(std::uint32_t) + 3 * sizeof(double) + sizeof(std::int64_t) + sizeof(double) + 1;
+  // A slot (NeighbourList): partner index, history u, flags, and with the
+  // contact log the begin step and height.
+  const double slot_bytes = sizeof(std::uint32_t) + 3 * sizeof(double) + 1 +
+                            (s.contacts_log ? sizeof(std::int64_t) + sizeof(double) : 0.0);
   const double neighbours = kNeighboursPerGrain * (1.0 + 3.0 * s.contact.cohesion_reach());
   // Store + list slots (padded) + slot count + the kernel's second velocity
-  // and position buffers + dump-time virial + cell list + the list's mean
-  // flow at each grain (FlowReference: V and A as floats).
-  e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 4 + 9 * 8 + 9 * 8 + 8 +
-                      6 * sizeof(float);
+  // and position buffers + the dump-time virial (when dumping) + cell list +
+  // the list's mean flow at each grain (FlowReference: V and A as floats) +
+  // at a rebuild or checkpoint, the contact table (56 B per contact, about
+  // 2 contacts per grain in a dense packing).
+  e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 4 + 9 * 8 +
+                      (s.dump_every > 0 ? 9 * 8 : 0) + 8 + 6 * sizeof(float) + 2.0 * 56;
   e.memory_bytes = e.bytes_per_grain * static_cast<double>(e.grains);
   e.grain_steps = static_cast<double>(e.grains) * static_cast<double>(e.settle_steps + s.steps);
   e.rate_per_thread = s.contact.has_cohesion() ? kCohesiveGrainStepsPerSecondPerThread : kGrainStepsPerSecondPerThread;
