@@ -570,14 +570,13 @@ class Kernel {
                 0.5 * (tx * (dt * wx + ni * tx) + ty * (dt * wy + ni * ty) + tz * (dt * wz + ni * tz));
       telescoping = 0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
     }
-    if (req_.kick) {  // the closing half kick of velocity Verlet
+    if (req_.kick) {  // the closing half kick of velocity Verlet (explicit FMAs: the same in every kernel)
       const V kick_m = in.kick_m, kick_i = in.kick_i;
-      V nvx = live ? vxi + kick_m * fx : vxi, nvy = live ? vyi + kick_m * fy : vyi,
-        nvz = live ? vzi + kick_m * fz : vzi;
-      V nwx = live ? wxi + kick_i * tx : wxi, nwy = live ? wyi + kick_i * ty : wyi,
-        nwz = live ? wzi + kick_i * tz : wzi;
+      V nvx = live ? fma(kick_m, fx, vxi) : vxi, nvy = live ? fma(kick_m, fy, vyi) : vyi,
+        nvz = live ? fma(kick_m, fz, vzi) : vzi;
+      V nwx = live ? fma(kick_i, tx, wxi) : wxi, nwy = live ? fma(kick_i, ty, wyi) : wyi,
+        nwz = live ? fma(kick_i, tz, wzi) : wzi;
       if constexpr (kFused) {  // kick_and_drift() of the next step, bit for bit (explicit FMAs in both)
-        using simd8::fma;
         const V step = simd8::broadcast(dt);
         nvx = live ? fma(kick_m, fx, nvx) : nvx;
         nvy = live ? fma(kick_m, fy, nvy) : nvy;
