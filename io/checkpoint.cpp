@@ -240,6 +240,9 @@ CheckpointState capture_checkpoint(const Simulation& sim, const std::string& sce
   s.pending_contact_ends = sim.ended_contacts;
   s.contact_log_rows = contact_log_rows;
   s.flow = sim.list.flow;
+  for (std::vector<float>* v : {&s.flow.grain_vx, &s.flow.grain_vy, &s.flow.grain_vz, &s.flow.grain_ax,
+                                &s.flow.grain_ay, &s.flow.grain_az})
+    std::vector<float>().swap(*v);  // not kept: they follow from z_built (restore_list)
   s.slot_order = sim.list.slot_order();
   return s;
 }
@@ -360,9 +363,9 @@ CheckpointState read_checkpoint(const std::string& path) {
   if (std::memcmp(magic, kMagic, sizeof kMagic) != 0) throw CheckpointError(path + ": not a plugflow checkpoint");
   std::uint32_t version = 0, stamp_size = 0;
   take(&version, sizeof version, "header");
-  if (version != kCheckpointFormatVersion && version != kOldestReadableCheckpointVersion)
+  if (version < kOldestReadableCheckpointVersion || version > kCheckpointFormatVersion)
     throw CheckpointError(path + ": checkpoint format version " + std::to_string(version) + ", this build reads " +
-                              std::to_string(kOldestReadableCheckpointVersion) + " and " +
+                              std::to_string(kOldestReadableCheckpointVersion) + " to " +
                               std::to_string(kCheckpointFormatVersion),
                           true);
   take(&stamp_size, sizeof stamp_size, "header");
