@@ -25,17 +25,20 @@ namespace {
 using simd8::M;
 using simd8::V;
 
-// A slot row that goes to the kernel's full path: its geometry from pass 1.
-// Pass 2 adds its force parts for pass 3 (the works of the energy budget).
-struct RowGeometry {
-  V dx, dy, dz, rsq;
-  V rinv, f_spring, f_damp, f_coh, ft0, ft1, ft2;  // from pass 2
-  std::size_t k;  // the row (slot depth) in its group
+// A slot row that goes to the kernel's full path, as the passes fill it in.
+struct ContactRow {
+  V dx, dy, dz, rsq;                         // pass 1: the geometry
+  V nx, ny, nz, f_spring, f_damp, f_coh;     // pass 2: the normal and the normal force parts
+  laws::TangentialTrial<V> trial;            // pass 2: the tangential step, as if it sticks (d: with gamma_t)
+  V bound;                                   // pass 2: mu |F_N|
+  V ft0, ft1, ft2;                           // pass 3: the tangential force
+  M counted;                                 // pass 2, with kMeasure: the lanes that touch and speak
+  std::size_t k;                             // the row (slot depth) in its group
 };
 
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
-  std::vector<std::vector<RowGeometry>> rows;  // per team thread: a group's rows for the full path
+  std::vector<std::vector<ContactRow>> rows;  // per team thread: a group's rows for the full path
   std::vector<EnergyTally> partial;            // per block
   std::vector<std::vector<ContactEnd>> ended;  // per block
   std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
@@ -63,31 +66,36 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 
 // The force kernel. Each group of 8 consecutive grains runs as one
 // simd8::V per quantity, one lane per grain; lane l walks the slots of its
-// grain, nearest first (NeighbourList), in three passes over the slot rows
+// grain, nearest first (NeighbourList), in four passes over the slot rows
 // (row k: the k-th slot of each of the 8 grains):
 //  1. every row: the geometry, from its own grain i to the partner j
 //     (gathers of the 8 partners' positions). Rows where no lane touches,
 //     none is in the cohesive reach and none holds history stop here; the
-//     others keep dx, dy, dz, r^2 in a per-thread L1 buffer (RowGeometry).
+//     others keep dx, dy, dz, r^2 in a per-thread L1 buffer (ContactRow).
 //     Rows that held history are kept without those tests (a branch on
 //     their flag bytes: kernel_ab 0.96 to 0.98 at A = 0, 0.99 at A = 0.8).
-//  2. those rows: the normal, cohesive and tangential forces and the
-//     history of the slot, all in the orientation i -> j. The two slots of
-//     a pair compute the same arithmetic on negated inputs, so they hold
-//     exactly opposite histories and forces (the rotational term R_i w_i +
-//     R_j w_j is written symmetrically in i and j so that FMA contraction
-//     cannot tell the two apart). The pair forces and n x f_t add up per
-//     grain in slot order; each row's force parts go to the buffer. Contact
-//     begins and ends (rare) are logged by the pair's representative slot,
-//     lane by lane.
-//  3. per grain, after its force and so its step s_i are known: each part's
+//  2. those rows: the normal, the normal and cohesive forces and the
+//     tangential spring's step with its trial force (TangentialHistory::
+//     stick), all in the orientation i -> j, into the row buffer. The two
+//     slots of a pair compute the same arithmetic on negated inputs, so
+//     they hold exactly opposite histories and forces (the rotational term
+//     R_i w_i + R_j w_j is written symmetrically in i and j so that FMA
+//     contraction cannot tell the two apart). Contact begins and ends
+//     (rare) are logged by the pair's representative slot, lane by lane.
+//  3. those rows, in slot order: the Coulomb bound (TangentialHistory::
+//     slide), the history stored, and the pair forces and n x f_t summed
+//     per grain.
+//  4. per grain, after its force and so its step s_i are known: each part's
 //     work, sum over the rows of F_part,ij . s_i, in slot order.
-// Separate passes keep the long dependency chain of a contact (gather,
-// distance, normal, history, Coulomb) free of the geometry's gathers and
-// branches and of 12 per-part sums, so that the out-of-order core overlaps
-// consecutive rows (bench/kernel_ab: 4 to 8% on chute_20000).
+// Separate passes keep the long dependency chain of a contact short, so
+// that the out-of-order core overlaps consecutive rows: pass 2 is free of
+// the geometry's gathers and branches and of the 12 per-part sums
+// (bench/kernel_ab: 4 to 8% on chute_20000, session 7), and of the Coulomb
+// bound (|f_t|^2, 1 / |f_t| and selects, about 40 cycles at the end of
+// the chain) and the 6 sums, which pass 3 takes row after row (1.01 to
+// 1.09, session 10).
 // Then, per grain: gravity, the total force and torque, the work of each
-// part over the trapezoid halves that meet at this evaluation (pass 3; the
+// part over the trapezoid halves that meet at this evaluation (pass 4; the
 // sum over grains of F_part,i . dx_i equals the sum over pairs of F_part .
 // (dx_i - dx_j)), the closing half kick into a second velocity buffer (other
 // groups still read the old velocities) and, with ForceRequest::drift_next,
@@ -150,11 +158,11 @@ class Kernel {
         scratch_.claims.reset(scratch_.split, omp_get_num_threads());
         if (scratch_.rows.size() < static_cast<std::size_t>(omp_get_num_threads()))
           scratch_.rows.resize(omp_get_num_threads());
-        for (std::vector<RowGeometry>& r : scratch_.rows)
+        for (std::vector<ContactRow>& r : scratch_.rows)
           if (r.size() < deepest) r.resize(deepest);
       }
       const int me = omp_get_thread_num();
-      RowGeometry* rows = scratch_.rows[me].data();
+      ContactRow* rows = scratch_.rows[me].data();
       auto run_block = [&](std::size_t b) {
         LaneTally t;
         std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
@@ -332,7 +340,7 @@ class Kernel {
     }
   };
 
-  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended, RowGeometry* __restrict rows) {
+  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended, ContactRow* __restrict rows) {
     GrainStore& g = g_;
     NeighbourList& list = list_;
     const std::size_t n = g.size();
@@ -422,7 +430,7 @@ class Kernel {
     }
     // Pass 2: the full path of those rows.
     for (std::size_t q = 0; q < full; ++q) {
-      RowGeometry& geometry = rows[q];
+      ContactRow& geometry = rows[q];
       const std::size_t k = geometry.k;
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
@@ -437,6 +445,9 @@ class Kernel {
       simd8::sqrt_and_inverse(rsq, r, rinv);
       rinv = in_list ? rinv : V{};  // padding slots: n = 0, not 0 x inf
       const V nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
+      geometry.nx = nx;
+      geometry.ny = ny;
+      geometry.nz = nz;
       const V overlap = radsum - r;
       max_overlap = touching ? simd8::max(max_overlap, overlap) : max_overlap;
       V f_coh{};
@@ -468,50 +479,68 @@ class Kernel {
       }
       const V vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
               vt2 = vz - vn * nz - (sx * ny - sy * nx);
-      V u0 = simd8::load(hux + s0), u1 = simd8::load(huy + s0), u2 = simd8::load(huz + s0);
-      V ft0, ft1, ft2;
-      tangential.template apply_branch_free<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, f_spring + f_damp + f_coh,
-                                                      dt, u0, u1, u2, ft0, ft1, ft2);
-      u0 = touching ? u0 : V{};
-      u1 = touching ? u1 : V{};
-      u2 = touching ? u2 : V{};
-      simd8::store(hux + s0, u0);
-      simd8::store(huy + s0, u1);
-      simd8::store(huz + s0, u2);
+      const auto trial = tangential.template stick<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, dt, simd8::load(hux + s0),
+                                                             simd8::load(huy + s0), simd8::load(huz + s0));
+      // Lanes that do not touch get u = 0 and f_t = 0, here rather than
+      // after the Coulomb bound: a zero trial force does not slide.
+      geometry.trial.u0 = touching ? trial.u0 : V{};
+      geometry.trial.u1 = touching ? trial.u1 : V{};
+      geometry.trial.u2 = touching ? trial.u2 : V{};
+      geometry.trial.ft0 = touching ? trial.ft0 : V{};
+      geometry.trial.ft1 = touching ? trial.ft1 : V{};
+      geometry.trial.ft2 = touching ? trial.ft2 : V{};
+      geometry.trial.u_sq = trial.u_sq;
+      if constexpr (kDamped) {
+        geometry.trial.d0 = trial.d0;
+        geometry.trial.d1 = trial.d1;
+        geometry.trial.d2 = trial.d2;
+      }
+      geometry.bound = tangential.mu * simd8::abs(f_spring + f_damp + f_coh);
       const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
       simd8::store(pflags + s0, simd8::narrow(next_flags));
-      ft0 = touching ? ft0 : V{};
-      ft1 = touching ? ft1 : V{};
-      ft2 = touching ? ft2 : V{};
-      const V fn = f_spring + f_damp + f_coh;
-      fx_pairs += fn * nx + ft0;
-      fy_pairs += fn * ny + ft1;
-      fz_pairs += fn * nz + ft2;
-      geometry.rinv = rinv;
       geometry.f_spring = f_spring;
       geometry.f_damp = f_damp;
       geometry.f_coh = f_coh;
-      geometry.ft0 = ft0;
-      geometry.ft1 = ft1;
-      geometry.ft2 = ft2;
-      nftx += ny * ft2 - nz * ft1;
-      nfty += nz * ft0 - nx * ft2;
-      nftz += nx * ft1 - ny * ft0;
       if constexpr (kMeasure) {
         const M counted = touching & speaks;
+        geometry.counted = counted;
         contacts -= counted;  // true is -1
         e_spring += counted ? normal.energy(overlap) : V{};
-        e_tangential += counted ? tangential.energy(u0, u1, u2) : V{};
-      }
-      if constexpr (kVirial) {
-        // Each grain holds half of r_ij (x) F_ij.
-        const V f[3] = {fn * nx + ft0, fn * ny + ft1, fn * nz + ft2};
-        const V d[3] = {dx, dy, dz};
-        for (int a = 0; a < 3; ++a)
-          for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
       }
       const unsigned changed = simd8::bits(speaks & (engaged != before));
       if (changed) log_events(changed, engaged, s0, i0, j, ended);
+    }
+    // Pass 3, in slot order: the Coulomb bound, the history, and the pair
+    // forces and n x f_t summed per grain (explicit FMAs: as GCC contracted
+    // them when these sums were in pass 2).
+    for (std::size_t q = 0; q < full; ++q) {
+      ContactRow& row = rows[q];
+      using simd8::fma;
+      const std::size_t s0 = base + row.k * simd8::kLanes;
+      V u0, u1, u2, ft0, ft1, ft2;
+      tangential.slide(row.trial, row.bound, u0, u1, u2, ft0, ft1, ft2);
+      simd8::store(hux + s0, u0);
+      simd8::store(huy + s0, u1);
+      simd8::store(huz + s0, u2);
+      row.ft0 = ft0;
+      row.ft1 = ft1;
+      row.ft2 = ft2;
+      const V nx = row.nx, ny = row.ny, nz = row.nz;
+      const V fn = row.f_spring + row.f_damp + row.f_coh;
+      const V f[3] = {fma(fn, nx, ft0), fma(fn, ny, ft1), fma(fn, nz, ft2)};
+      fx_pairs = fx_pairs + f[0];
+      fy_pairs = fy_pairs + f[1];
+      fz_pairs = fz_pairs + f[2];
+      nftx = nftx + fma(ny, ft2, -(nz * ft1));
+      nfty = nfty + fma(nz, ft0, -(nx * ft2));
+      nftz = nftz + fma(nx, ft1, -(ny * ft0));
+      if constexpr (kMeasure) e_tangential += row.counted ? tangential.energy(u0, u1, u2) : V{};
+      if constexpr (kVirial) {
+        // Each grain holds half of r_ij (x) F_ij.
+        const V d[3] = {row.dx, row.dy, row.dz};
+        for (int a = 0; a < 3; ++a)
+          for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
+      }
     }
 
     // Per grain: gravity, force and torque, the energy terms and the kick;
@@ -547,11 +576,11 @@ class Kernel {
     const V sdx = half * fma(cm, fx, dt * vx), sdy = half * fma(cm, fy, dt * vy), sdz = half * fma(cm, fz, dt * vz);
     const V sax = half * fma(ci, tx, dt * wx), say = half * fma(ci, ty, dt * wy), saz = half * fma(ci, tz, dt * wz);
     const V work_gravity = fma(gz, sdz, fma(gy, sdy, gx * sdx));
-    // Pass 3: each part's work, F_part,ij . s_i summed over the full rows.
+    // Pass 4: each part's work, F_part,ij . s_i summed over the full rows.
     V work_spring{}, work_damp{}, work_coh{}, work_tan{};
     for (std::size_t q = 0; q < full; ++q) {
-      const RowGeometry& r = rows[q];
-      const V along = fma(r.dz * r.rinv, sdz, fma(r.dy * r.rinv, sdy, (r.dx * r.rinv) * sdx));  // n . s_i
+      const ContactRow& r = rows[q];
+      const V along = fma(r.nz, sdz, fma(r.ny, sdy, r.nx * sdx));  // n . s_i
       work_spring = fma(r.f_spring, along, work_spring);
       work_damp = fma(r.f_damp, along, work_damp);
       if constexpr (Cohesion::enabled) work_coh = fma(r.f_coh, along, work_coh);
