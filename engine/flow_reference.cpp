@@ -12,7 +12,7 @@ void FlowReference::reset(std::size_t n, double reach_of_pairs) {
   slope = speed = slope_a = speed_a = 0.0;
   pair_reach = reach_of_pairs;
   drifts = reorder_every = next_reorder = 0;
-  for (std::vector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->assign(n, 0.0f);
+  for (AlignedVector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->assign(n, 0.0f);
 }
 
 FlowReference FlowReference::take_profile() {
@@ -125,7 +125,7 @@ void FlowReference::at(const std::vector<double>& px, const std::vector<double>&
 
 void FlowReference::assign(const GrainStore& g) {
   const std::size_t n = g.size();
-  for (std::vector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->resize(n);
+  for (AlignedVector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->resize(n);
   for (std::size_t i = 0; i < n; ++i) {
     double ux, uy, uz;
     velocity_at(g.z_built[i], ux, uy, uz);

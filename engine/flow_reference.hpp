@@ -29,6 +29,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/aligned_vector.hpp"
 #include "engine/grain_store.hpp"
 #include "engine/simd8.hpp"
 
@@ -51,8 +52,8 @@ struct FlowReference {
   std::int64_t reorder_every = 0, next_reorder = 0;
   // V at each grain's build height, in the list's store order. Floats: the
   // bounds allow for their rounding (2^-24 |V| each).
-  std::vector<float> grain_vx, grain_vy, grain_vz;
-  std::vector<float> grain_ax, grain_ay, grain_az;
+  AlignedVector<float> grain_vx, grain_vy, grain_vz;
+  AlignedVector<float> grain_ax, grain_ay, grain_az;
 
   // V = 0 (the usual criterion) for n grains; drifts = 0, no reorder due.
   void reset(std::size_t n, double reach_of_pairs);

@@ -41,12 +41,12 @@ struct ForceScratch {
   std::vector<std::vector<ContactRow>> rows;  // per team thread: a group's rows for the full path
   std::vector<EnergyTally> partial;            // per block
   std::vector<std::vector<ContactEnd>> ended;  // per block
-  std::vector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
-  std::vector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
+  AlignedVector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
+  AlignedVector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
   WorkSplit split;                             // the threads' shares of the blocks
   ShareClaims claims;                          // and who takes which block of them
-  std::array<std::vector<double>*, 6> velocity_buffers() { return {&vx, &vy, &vz, &wx, &wy, &wz}; }
-  std::array<std::vector<double>*, 3> position_buffers() { return {&x, &y, &z}; }
+  std::array<AlignedVector<double>*, 6> velocity_buffers() { return {&vx, &vy, &vz, &wx, &wy, &wz}; }
+  std::array<AlignedVector<double>*, 3> position_buffers() { return {&x, &y, &z}; }
 };
 
 // One per calling thread (the OpenMP team works inside one call).
@@ -142,9 +142,9 @@ class Kernel {
     else list_.travel += 2.0 * req_.moved;  // a pair's gap shrinks by at most both grains' moves
     const std::size_t deepest = std::max<std::size_t>(1, list_.max_depth());
     if (req_.kick)
-      for (std::vector<double>* v : scratch_.velocity_buffers()) v->resize(n);
+      for (AlignedVector<double>* v : scratch_.velocity_buffers()) v->resize(n);
     if constexpr (kFused)
-      for (std::vector<double>* v : scratch_.position_buffers()) v->resize(n);
+      for (AlignedVector<double>* v : scratch_.position_buffers()) v->resize(n);
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
@@ -239,7 +239,7 @@ class Kernel {
           kick_i(half_kick_per_torque(dt, mass, radius)) {}
   };
 
-  static void put3(std::vector<double>& x, std::vector<double>& y, std::vector<double>& z, std::size_t i0,
+  static void put3(AlignedVector<double>& x, AlignedVector<double>& y, AlignedVector<double>& z, std::size_t i0,
                    std::size_t valid, V a, V b, V c) {
     put(x.data(), i0, valid, a);
     put(y.data(), i0, valid, b);
@@ -724,8 +724,8 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
 
 void release_force_buffers() {
   ForceScratch& s = force_scratch();
-  for (std::vector<double>* v : s.velocity_buffers()) std::vector<double>().swap(*v);
-  for (std::vector<double>* v : s.position_buffers()) std::vector<double>().swap(*v);
+  for (AlignedVector<double>* v : s.velocity_buffers()) AlignedVector<double>().swap(*v);
+  for (AlignedVector<double>* v : s.position_buffers()) AlignedVector<double>().swap(*v);
 }
 
 }  // namespace plugflow

@@ -8,20 +8,22 @@
 #include <string_view>
 #include <vector>
 
+#include "engine/aligned_vector.hpp"
+
 namespace plugflow {
 
 struct GrainStore {
   // Kinematics (d, d/tau, 1/tau).
-  std::vector<double> x, y, z;
-  std::vector<double> vx, vy, vz;
-  std::vector<double> wx, wy, wz;
+  AlignedVector<double> x, y, z;
+  AlignedVector<double> vx, vy, vz;
+  AlignedVector<double> wx, wy, wz;
   // Total force and torque of the last force evaluation (m g, m g d).
-  std::vector<double> fx, fy, fz;
-  std::vector<double> tx, ty, tz;
+  AlignedVector<double> fx, fy, fz;
+  AlignedVector<double> tx, ty, tz;
   // Positions at the last neighbour-list build, for the skin criterion.
-  std::vector<double> x_built, y_built, z_built;
+  AlignedVector<double> x_built, y_built, z_built;
   // Material (d, m).
-  std::vector<double> radius, mass;
+  AlignedVector<double> radius, mass;
   // Periodic image counters in x and y (unwrapped x = x + image_x * lx).
   std::vector<std::int32_t> image_x, image_y;
   // Stable identity (kept from imported files, written to every dump).

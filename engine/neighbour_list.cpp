@@ -163,11 +163,12 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
                        return in_reach[a] != in_reach[b] ? in_reach[a] > in_reach[b] : count[a] > count[b];
                      });
   grains.permute(order);
-  std::vector<std::uint32_t> counted(n);
+  AlignedVector<std::uint32_t> counted(n);
   for (std::size_t k = 0; k < n; ++k) counted[k] = count[order[k]];
   count.swap(counted);
   grid.renumber(order);  // the fill sorts each grain's candidates by distance and id: order within a cell is moot
-  for (auto* v : {&counted, &in_reach}) std::vector<std::uint32_t>().swap(*v);  // not kept through the fill
+  AlignedVector<std::uint32_t>().swap(counted);  // not kept through the fill
+  std::vector<std::uint32_t>().swap(in_reach);
   std::vector<std::size_t>().swap(order);
   lay_out_and_fill(grains, box, grid, reach, skin, history);
   flow.reset(n, cell_size(grains, reach, skin));
@@ -234,7 +235,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
   const auto [lightest, heaviest] = std::minmax_element(grains.mass.begin(), grains.mass.end());
   uniform_mass_ = n > 0 && *lightest == *heaviest ? *lightest : 0.0;
   const bool one_kind = this->one_kind();  // the kernel computes meff then
-  if (one_kind) std::vector<double>().swap(meff);
+  if (one_kind) AlignedVector<double>().swap(meff);
   else meff.assign(slots, 0.0);
   ux.assign(slots, 0.0);
   uy.assign(slots, 0.0);

@@ -48,11 +48,11 @@ inline constexpr std::size_t kGroupSize = 8;
 class NeighbourList {
  public:
   std::vector<std::size_t> group_offset;   // per group, and one past the last
-  std::vector<std::uint32_t> count;        // per grain: its real slots
-  std::vector<std::uint32_t> neighbour;    // per slot: the partner's store index (padding: 0)
-  std::vector<double> meff;                // per slot: effective mass (the mobile grain's if one is frozen); empty for one kind of grain
-  std::vector<double> ux, uy, uz;          // per slot: history u, oriented from this slot's grain
-  std::vector<std::uint8_t> flags;         // per slot: kSpeaks | kEngaged | kPartnerFrozen | kHeld
+  AlignedVector<std::uint32_t> count;        // per grain: its real slots
+  AlignedVector<std::uint32_t> neighbour;    // per slot: the partner's store index (padding: 0)
+  AlignedVector<double> meff;                // per slot: effective mass (the mobile grain's if one is frozen); empty for one kind of grain
+  AlignedVector<double> ux, uy, uz;          // per slot: history u, oriented from this slot's grain
+  AlignedVector<std::uint8_t> flags;         // per slot: kSpeaks | kEngaged | kPartnerFrozen | kHeld
   static constexpr std::uint8_t kSpeaks = 1;         // the pair's representative
   static constexpr std::uint8_t kEngaged = 2;        // in contact (on representatives)
   static constexpr std::uint8_t kPartnerFrozen = 4;

@@ -86,7 +86,7 @@ void Simulation::restore_list(const ContactTable& history, const FlowReference& 
                               const std::vector<std::uint32_t>& slot_order) {
   // The list is rebuilt around the positions of the last build, so it and the
   // rebuild schedule are exactly what the uninterrupted run had.
-  std::vector<double> x = grains.x, y = grains.y, z = grains.z;
+  AlignedVector<double> x = grains.x, y = grains.y, z = grains.z;
   grains.x = grains.x_built;
   grains.y = grains.y_built;
   grains.z = grains.z_built;

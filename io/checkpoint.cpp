@@ -240,9 +240,9 @@ CheckpointState capture_checkpoint(const Simulation& sim, const std::string& sce
   s.pending_contact_ends = sim.ended_contacts;
   s.contact_log_rows = contact_log_rows;
   s.flow = sim.list.flow;
-  for (std::vector<float>* v : {&s.flow.grain_vx, &s.flow.grain_vy, &s.flow.grain_vz, &s.flow.grain_ax,
-                                &s.flow.grain_ay, &s.flow.grain_az})
-    std::vector<float>().swap(*v);  // not kept: they follow from z_built (restore_list)
+  for (AlignedVector<float>* v : {&s.flow.grain_vx, &s.flow.grain_vy, &s.flow.grain_vz, &s.flow.grain_ax,
+                                  &s.flow.grain_ay, &s.flow.grain_az})
+    AlignedVector<float>().swap(*v);  // not kept: they follow from z_built (restore_list)
   s.slot_order = sim.list.slot_order();
   return s;
 }

@@ -193,8 +193,8 @@ struct H5mdWriter::Impl {
 
     // Phase 1: value and time of every element (and buffered observables).
     f64.resize(3 * n);
-    const auto interleave = [&](const std::vector<double>& a, const std::vector<double>& b,
-                                const std::vector<double>& c) {
+    const auto interleave = [&](const AlignedVector<double>& a, const AlignedVector<double>& b,
+                                const AlignedVector<double>& c) {
       for (std::size_t i = 0; i < n; ++i) {
         f64[3 * i] = a[i];
         f64[3 * i + 1] = b[i];

@@ -85,7 +85,7 @@ ListLife run_gas(double (*u)(double), double noise, bool follow, double cohesion
   sim.settings.angle_deg = 90.0;
   sim.setup();
   ListLife life;
-  std::vector<std::uint32_t> before = sim.list.neighbour;
+  AlignedVector<std::uint32_t> before = sim.list.neighbour;
   std::int64_t builds = sim.list.builds();
   for (int k = 1; k <= 1500; ++k) {
     sim.advance(false, nullptr, k % 5 != 0);

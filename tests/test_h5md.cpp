@@ -374,8 +374,9 @@ TEST_CASE("h5md: layout, metadata and a bitwise round trip") {
     for (int f = 0; f < 3; ++f) {
       Frame fr = make_frame(f, n);
       GrainStore& g = fr.grains;
-      for (auto* field : {&g.x, &g.y, &g.z, &g.vx, &g.vy, &g.vz, &g.wx, &g.wy, &g.wz, &fr.virial})
+      for (auto* field : {&g.x, &g.y, &g.z, &g.vx, &g.vy, &g.vz, &g.wx, &g.wy, &g.wz})
         for (double& v : *field) v = random_double();
+      for (double& v : fr.virial) v = random_double();
       for (auto& v : g.id) v = static_cast<std::int64_t>(rng());
       for (auto& v : g.image_x) v = static_cast<std::int32_t>(rng());
       for (auto& v : g.image_y) v = static_cast<std::int32_t>(rng());
