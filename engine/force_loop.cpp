@@ -61,6 +61,16 @@ struct Laws {
   double kt, gamma_t, mu, reach;
 };
 
+// Box::image_near with the box's constants as vectors, taken once per
+// group rather than broadcast for every row (the same results; kernel_ab
+// 0.95 to 1.01, median 0.98).
+struct PeriodicAxis {
+  V length, half, neg_half;
+  explicit PeriodicAxis(double l)
+      : length(simd8::broadcast(l)), half(simd8::broadcast(0.5 * l)), neg_half(simd8::broadcast(-(0.5 * l))) {}
+  V nearest(V d) const { return d > half ? d - length : (d < neg_half ? d + length : d); }
+};
+
 constexpr std::uint64_t kHeldInEveryByte = 0x0101010101010101ull * NeighbourList::kHeld;
 constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work of a thread and of the tallies (32: a share moves by 256 grains)
 
@@ -383,7 +393,7 @@ class Kernel {
     // in the cohesive reach or holds history go to pass 2 (in `rows`);
     // elsewhere only a cohesive contact that left the reach can end.
     std::size_t full = 0;
-    const double lx = box_.lx, ly = box_.ly;  // not reread after each store
+    const PeriodicAxis along_x(box_.lx), along_y(box_.ly);
     const double travel = list.travel;
     double* __restrict clear_until = list.clear_until.data() + base / simd8::kLanes;  // this group's rows
     for (std::size_t k = 0; k < deep; ++k) {
@@ -393,8 +403,8 @@ class Kernel {
       }
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
-      const V dx = Box::image_near(xi - simd8::gather(px, j), lx);
-      const V dy = Box::image_near(yi - simd8::gather(py, j), ly);
+      const V dx = along_x.nearest(xi - simd8::gather(px, j));
+      const V dy = along_y.nearest(yi - simd8::gather(py, j));
       const V dz = zi - simd8::gather(pz, j);
       const V rsq = dx * dx + dy * dy + dz * dz;
       rows[full].dx = dx;
