@@ -1,6 +1,6 @@
 // The machine's peaks that bound the force kernel (bench/README.md, "How far
-// from the hardware"): AVX-512 FMA throughput, vector gathers from an L1- and
-// an L2-sized array, and the latency of a vector sqrt / div.
+// from the hardware"): the clock, AVX-512 FMA throughput, vector gathers from
+// an L1- and an L2-sized array, and the latency of a vector sqrt / div.
 //
 //   build/bench/machine_peak
 //
@@ -20,6 +20,19 @@ int main() {
 #include <random>
 static double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 int main() {
+  // 0. The clock: a chain of dependent 64-bit imul, 3 cycles each on Intel
+  // cores since Sandy Bridge (the FMA rate below is per cycle only if the
+  // clock is known; a virtual machine does not report it).
+  {
+    std::uint64_t x = 3; const long n = 400000000; double t0 = now();
+    for (long i = 0; i < n; i += 8) {
+      asm volatile("imul %0, %0\n imul %0, %0\n imul %0, %0\n imul %0, %0\n"
+                   "imul %0, %0\n imul %0, %0\n imul %0, %0\n imul %0, %0\n" : "+r"(x));
+    }
+    double t = now() - t0;
+    printf("clock: %.2f GHz (dependent imul at 3 cycles, %.2f G/s) (%llu)\n", 3 * n / t / 1e9, n / t / 1e9,
+           static_cast<unsigned long long>(x & 1));
+  }
   // 1. FMA throughput: 16 independent zmm accumulators.
   {
     __m512d a0=_mm512_set1_pd(1),a1=a0,a2=a0,a3=a0,a4=a0,a5=a0,a6=a0,a7=a0,a8=a0,a9=a0,a10=a0,a11=a0,a12=a0,a13=a0,a14=a0,a15=a0;
