@@ -21,7 +21,13 @@ struct Box {
   template <class T>
   static T image_near(T d, double length) {
     const double half = 0.5 * length;
-    return d > half ? d - length : (d < -half ? d + length : d);
+    return image_near(d, length, half, -half);
+  }
+  // The same with length, length / 2 and -length / 2 given (the force
+  // kernel holds them as vectors, PeriodicAxis).
+  template <class T, class L>
+  static T image_near(T d, L length, L half, L neg_half) {
+    return d > half ? d - length : (d < neg_half ? d + length : d);
   }
   double image_near_x(double dx) const { return image_near(dx, lx); }
   double image_near_y(double dy) const { return image_near(dy, ly); }

@@ -68,7 +68,7 @@ struct PeriodicAxis {
   V length, half, neg_half;
   explicit PeriodicAxis(double l)
       : length(simd8::broadcast(l)), half(simd8::broadcast(0.5 * l)), neg_half(simd8::broadcast(-(0.5 * l))) {}
-  V nearest(V d) const { return d > half ? d - length : (d < neg_half ? d + length : d); }
+  V nearest(V d) const { return Box::image_near(d, length, half, neg_half); }
 };
 
 constexpr std::uint64_t kHeldInEveryByte = 0x0101010101010101ull * NeighbourList::kHeld;
@@ -445,11 +445,11 @@ class Kernel {
     }
     // Pass 2: the full path of those rows.
     for (std::size_t q = 0; q < full; ++q) {
-      ContactRow& geometry = rows[q];
-      const std::size_t k = geometry.k;
+      ContactRow& contact = rows[q];
+      const std::size_t k = contact.k;
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
-      const V dx = geometry.dx, dy = geometry.dy, dz = geometry.dz, rsq = geometry.rsq;
+      const V dx = contact.dx, dy = contact.dy, dz = contact.dz, rsq = contact.rsq;
       const V rj = kUniform ? ri : simd8::gather(prad, j);
       const V radsum = ri + rj;
       const RowState row = classify(real, k, rsq, radsum, pflags + s0);
@@ -460,9 +460,9 @@ class Kernel {
       simd8::sqrt_and_inverse(rsq, r, rinv);
       rinv = in_list ? rinv : V{};  // padding slots: n = 0, not 0 x inf
       const V nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
-      geometry.nx = nx;
-      geometry.ny = ny;
-      geometry.nz = nz;
+      contact.nx = nx;
+      contact.ny = ny;
+      contact.nz = nz;
       const V overlap = radsum - r;
       max_overlap = touching ? simd8::max(max_overlap, overlap) : max_overlap;
       V f_coh{};
@@ -498,27 +498,27 @@ class Kernel {
                                                              simd8::load(huy + s0), simd8::load(huz + s0));
       // Lanes that do not touch get u = 0 and f_t = 0, here rather than
       // after the Coulomb bound: a zero trial force does not slide.
-      geometry.trial.u0 = touching ? trial.u0 : V{};
-      geometry.trial.u1 = touching ? trial.u1 : V{};
-      geometry.trial.u2 = touching ? trial.u2 : V{};
-      geometry.trial.ft0 = touching ? trial.ft0 : V{};
-      geometry.trial.ft1 = touching ? trial.ft1 : V{};
-      geometry.trial.ft2 = touching ? trial.ft2 : V{};
-      geometry.trial.u_sq = trial.u_sq;
+      contact.trial.u0 = touching ? trial.u0 : V{};
+      contact.trial.u1 = touching ? trial.u1 : V{};
+      contact.trial.u2 = touching ? trial.u2 : V{};
+      contact.trial.ft0 = touching ? trial.ft0 : V{};
+      contact.trial.ft1 = touching ? trial.ft1 : V{};
+      contact.trial.ft2 = touching ? trial.ft2 : V{};
+      contact.trial.u_sq = trial.u_sq;
       if constexpr (kDamped) {
-        geometry.trial.d0 = trial.d0;
-        geometry.trial.d1 = trial.d1;
-        geometry.trial.d2 = trial.d2;
+        contact.trial.d0 = trial.d0;
+        contact.trial.d1 = trial.d1;
+        contact.trial.d2 = trial.d2;
       }
-      geometry.bound = tangential.mu * simd8::abs(f_spring + f_damp + f_coh);
+      contact.bound = tangential.mu * simd8::abs(f_spring + f_damp + f_coh);
       const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
       simd8::store(pflags + s0, simd8::narrow(next_flags));
-      geometry.f_spring = f_spring;
-      geometry.f_damp = f_damp;
-      geometry.f_coh = f_coh;
+      contact.f_spring = f_spring;
+      contact.f_damp = f_damp;
+      contact.f_coh = f_coh;
       if constexpr (kMeasure) {
         const M counted = touching & speaks;
-        geometry.counted = counted;
+        contact.counted = counted;
         contacts -= counted;  // true is -1
         e_spring += counted ? normal.energy(overlap) : V{};
       }

@@ -35,21 +35,21 @@ struct TangentialHistory {
   // that do not touch. The force kernel runs the stages in separate passes
   // over a group's contacts (force_loop.cpp), so the state between them is
   // explicit: TangentialTrial.
-  template <class T>
-  using Trial = TangentialTrial<T>;
 
   // kAdvance: false for the evaluation before the first step (the history
   // does not advance); a template argument, as a runtime flag would be a
   // select the vectoriser refuses.
   template <bool kAdvance, class T>
-  Trial<T> stick(T nx, T ny, T nz, T vt0, T vt1, T vt2, T effective_mass, double dt, T u0, T u1, T u2) const {
-    Trial<T> t;
-    t.u_sq = u0 * u0 + u1 * u1 + u2 * u2;
+  TangentialTrial<T> stick(T nx, T ny, T nz, T vt0, T vt1, T vt2, T effective_mass, double dt, T u0, T u1,
+                           T u2) const {
+    TangentialTrial<T> t;
     if constexpr (kAdvance) {
       u0 += vt0 * dt;
       u1 += vt1 * dt;
       u2 += vt2 * dt;
-      t.u_sq = u0 * u0 + u1 * u1 + u2 * u2;
+    }
+    t.u_sq = u0 * u0 + u1 * u1 + u2 * u2;
+    if constexpr (kAdvance) {
       const T un = u0 * nx + u1 * ny + u2 * nz;
       u0 -= un * nx;
       u1 -= un * ny;
@@ -81,7 +81,7 @@ struct TangentialHistory {
   // |ft|^2 > bound^2 and 1 / |ft| comes from simd8::rsqrt, so the divider
   // is not on the kernel's critical path.
   template <class T>
-  void slide(const Trial<T>& t, T bound, T& u0, T& u1, T& u2, T& ft0, T& ft1, T& ft2) const {
+  void slide(const TangentialTrial<T>& t, T bound, T& u0, T& u1, T& u2, T& ft0, T& ft1, T& ft2) const {
     using simd8::select;
     u0 = t.u0;
     u1 = t.u1;
