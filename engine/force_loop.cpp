@@ -62,8 +62,9 @@ struct Laws {
 };
 
 // Box::image_near with the box's constants as vectors, taken once per
-// group rather than broadcast for every row (the same results; kernel_ab
-// 0.95 to 1.01, median 0.98).
+// group rather than broadcast for every row (the same results; 8
+// instructions fewer per row, no speed-up kernel_ab can tell from its A/A
+// control).
 struct PeriodicAxis {
   V length, half, neg_half;
   explicit PeriodicAxis(double l)
@@ -416,7 +417,7 @@ class Kernel {
       // pass 2 whatever its geometry: a branch on its flag bytes (loaded
       // long before the gathers arrive), past the tests below. Its history
       // is asked for now, so that pass 2 does not wait for it (kernel_ab
-      // 0.95 to 0.99).
+      // 0.95 to 0.99 against an A/A control of 0.97 to 1.02: up to 3%).
       std::uint64_t flag_bytes;
       std::memcpy(&flag_bytes, pflags + s0, sizeof flag_bytes);
       if (flag_bytes & kHeldInEveryByte) {
