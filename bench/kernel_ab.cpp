@@ -7,7 +7,12 @@
 // change is worth.
 //
 //   cmake -B build -DPLUGFLOW_AB_DIR=/path/to/other/tree && cmake --build build --target kernel_ab
-//   OMP_NUM_THREADS=1 build/bench/kernel_ab SCENE.toml [STEPS] [--warm W]
+//   OMP_NUM_THREADS=1 build/bench/kernel_ab SCENE.toml [STEPS] [--warm W] [--b-small-pages]
+//
+// --b-small-pages: B's copy of the state and its kernel's buffers in
+// ordinary 4 KiB pages, A's in huge pages (engine/huge_page_arena.hpp);
+// with B a tree whose force_loop.cpp is A's, the ratio is what the huge
+// pages are worth.
 //
 // B's force_loop.cpp is compiled with compute_forces, release_force_buffers
 // and the simd8 namespace renamed, against this tree's headers
@@ -26,6 +31,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/huge_page_arena.hpp"
 #include "engine/scene_setup.hpp"
 #include "io/input_error.hpp"
 #include "io/lammps_data.hpp"
@@ -43,7 +49,8 @@ using Kernel = EnergyTally (*)(GrainStore&, NeighbourList&, const Box&, const Co
 
 // One step as Simulation::advance takes it between outputs (the opening
 // kick and drift already taken by the previous evaluation).
-double timed_step(Simulation& sim, Kernel kernel, bool& beyond_skin) {
+double timed_step(Simulation& sim, Kernel kernel, bool& beyond_skin, bool in_huge_pages = true) {
+  huge_pages::enable(in_huge_pages);  // for the buffers the kernel allocates on its first call
   ++sim.step;
   ForceRequest r;
   r.dt = sim.settings.dt;
@@ -56,6 +63,7 @@ double timed_step(Simulation& sim, Kernel kernel, bool& beyond_skin) {
   const auto t0 = std::chrono::steady_clock::now();
   const EnergyTally tally = kernel(sim.grains, sim.list, sim.box, sim.params, r);
   const auto t1 = std::chrono::steady_clock::now();
+  huge_pages::enable(true);
   beyond_skin = tally.beyond_skin;
   return std::chrono::duration<double, std::nano>(t1 - t0).count();
 }
@@ -68,12 +76,14 @@ double quantile(std::vector<double> v, double p) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: kernel_ab SCENE.toml [STEPS] [--warm W]\n");
+    std::fprintf(stderr, "usage: kernel_ab SCENE.toml [STEPS] [--warm W] [--b-small-pages]\n");
     return 2;
   }
   std::int64_t steps = -1, warm = 20;
+  bool b_huge = true;
   for (int k = 2; k < argc; ++k) {
     if (std::strcmp(argv[k], "--warm") == 0 && k + 1 < argc) warm = std::stoll(argv[++k]);
+    else if (std::strcmp(argv[k], "--b-small-pages") == 0) b_huge = false;
     else steps = std::stoll(argv[k]);
   }
   try {
@@ -87,7 +97,9 @@ int main(int argc, char** argv) {
     Simulation a = simulation_from_grains(scene, std::move(data.grains), data.box);
     a.setup();
     a.advance(false, nullptr, true);  // from here on each evaluation takes the next kick and drift
+    huge_pages::enable(b_huge);
     Simulation b = a;
+    huge_pages::enable(true);
     std::vector<double> ta, tb, ratio;
     const double grains = static_cast<double>(a.grains.size());
     std::int64_t taken = 0;
@@ -97,9 +109,9 @@ int main(int argc, char** argv) {
       double na, nb;
       if (a_first) {
         na = timed_step(a, compute_forces, far_a);
-        nb = timed_step(b, compute_forces_b, far_b);
+        nb = timed_step(b, compute_forces_b, far_b, b_huge);
       } else {
-        nb = timed_step(b, compute_forces_b, far_b);
+        nb = timed_step(b, compute_forces_b, far_b, b_huge);
         na = timed_step(a, compute_forces, far_a);
       }
       if (far_a || far_b) break;  // the next step needs a list rebuild: compare kernels, not builds

@@ -1,5 +1,6 @@
 add_library(plugflow_engine
   grain_store.cpp
+  huge_page_arena.cpp
   neighbour_list.cpp
   flow_reference.cpp
   contact_history.cpp

@@ -1,7 +1,8 @@
 // A step allocates nothing (issue 5): between neighbour-list rebuilds the
 // force loop, the integrator and the health checks reuse their buffers. The
-// test binary counts every operator new; a window of steps without a
-// rebuild must leave the count unchanged, threaded or not.
+// test binary counts every operator new, and the huge-page arena counts its
+// blocks (engine/huge_page_arena.hpp); a window of steps without a rebuild
+// must leave both counts unchanged, threaded or not.
 #include <doctest/doctest.h>
 
 #include <omp.h>
@@ -10,6 +11,7 @@
 #include <cstdlib>
 #include <new>
 
+#include "engine/huge_page_arena.hpp"
 #include "engine/parallel.hpp"
 #include "sim_fixtures.hpp"
 
@@ -59,8 +61,10 @@ TEST_CASE("no allocation: steps between list rebuilds allocate nothing, on 1 and
       for (int window = 0; window < 40 && clean_windows < 3; ++window) {
         const std::int64_t builds = sim.list.builds();
         const long before = g_allocations.load();
+        const std::size_t arena_before = huge_pages::usage().allocations;
         for (int k = 0; k < 200; ++k) sim.advance(k == 100);
-        const long allocated = g_allocations.load() - before;
+        const long allocated =
+            g_allocations.load() - before + static_cast<long>(huge_pages::usage().allocations - arena_before);
         if (sim.list.builds() != builds) continue;
         ++clean_windows;
         CHECK(allocated == 0);

@@ -1,0 +1,156 @@
+#include "engine/huge_page_arena.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <iterator>
+#include <map>
+#include <mutex>
+#include <new>
+#include <vector>
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#define PLUGFLOW_HUGE_PAGES_AVAILABLE 1
+#else
+#define PLUGFLOW_HUGE_PAGES_AVAILABLE 0
+#endif
+
+namespace plugflow::huge_pages {
+
+namespace {
+
+constexpr std::uintptr_t kPage = std::uintptr_t{2} << 20;    // a transparent huge page on x86-64
+constexpr std::uintptr_t kChunk = std::uintptr_t{256} << 20;  // address space reserved at a time
+
+std::uintptr_t round_up(std::uintptr_t v, std::uintptr_t to) { return (v + to - 1) / to * to; }
+std::uintptr_t round_down(std::uintptr_t v, std::uintptr_t to) { return v / to * to; }
+
+bool on_by_default() {
+  const char* v = std::getenv("PLUGFLOW_HUGE_PAGES");
+  return v == nullptr || (std::strcmp(v, "off") != 0 && std::strcmp(v, "0") != 0);
+}
+
+struct Arena {
+  std::mutex mutex;
+  std::map<std::uintptr_t, std::uintptr_t> free;              // start -> end, disjoint and coalesced
+  std::vector<std::pair<std::uintptr_t, std::uintptr_t>> chunks;  // start, end
+  std::size_t reserved = 0, in_use = 0, allocations = 0;
+  bool refused = false;  // mmap failed once: ordinary allocations from then on
+  std::atomic<bool> on{on_by_default()};
+
+  bool owns(std::uintptr_t p) const {
+    return std::any_of(chunks.begin(), chunks.end(), [&](const auto& c) { return p >= c.first && p < c.second; });
+  }
+
+  // A chunk of at least `bytes`, aligned to a huge page.
+  bool reserve(std::uintptr_t bytes) {
+#if PLUGFLOW_HUGE_PAGES_AVAILABLE
+    const std::uintptr_t size = std::max(kChunk, round_up(bytes, kPage));
+    void* raw = mmap(nullptr, size + kPage, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+    if (raw == MAP_FAILED) return false;
+    const auto begin = reinterpret_cast<std::uintptr_t>(raw), end = begin + size + kPage;
+    const std::uintptr_t start = round_up(begin, kPage), stop = start + size;
+    if (start > begin) munmap(raw, start - begin);
+    if (end > stop) munmap(reinterpret_cast<void*>(stop), end - stop);
+    madvise(reinterpret_cast<void*>(start), size, MADV_HUGEPAGE);  // refused (THP off): 4 KiB pages, no harm
+    chunks.emplace_back(start, stop);
+    free.emplace(start, stop);
+    reserved += size;
+    return true;
+#else
+    (void)bytes;
+    return false;
+#endif
+  }
+
+  void* take(std::uintptr_t bytes) {
+    for (auto it = free.begin(); it != free.end(); ++it) {
+      if (it->second - it->first < bytes) continue;
+      const std::uintptr_t p = it->first, end = it->second;
+      free.erase(it);
+      if (p + bytes < end) free.emplace(p + bytes, end);
+      in_use += bytes;
+      ++allocations;
+      return reinterpret_cast<void*>(p);
+    }
+    return nullptr;
+  }
+
+  void give_back(std::uintptr_t p, std::uintptr_t bytes) {
+    in_use -= bytes;
+    std::uintptr_t start = p, stop = p + bytes;
+    auto next = free.lower_bound(start);
+    if (next != free.end() && next->first == stop) {
+      stop = next->second;
+      next = free.erase(next);
+    }
+    if (next != free.begin()) {
+      auto before = std::prev(next);
+      if (before->second == start) {
+        start = before->first;
+        free.erase(before);
+      }
+    }
+    free.emplace(start, stop);
+#if PLUGFLOW_HUGE_PAGES_AVAILABLE
+    // The whole pages of the free range that this block touched: their
+    // memory goes back now (they read as zeros when touched again).
+    const std::uintptr_t lo = std::max(round_down(p, kPage), round_up(start, kPage));
+    const std::uintptr_t hi = std::min(round_up(p + bytes, kPage), round_down(stop, kPage));
+    if (lo < hi) madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_DONTNEED);
+#endif
+  }
+};
+
+Arena& arena() {
+  static Arena* a = new Arena;  // never destroyed: arrays may be released during static destruction
+  return *a;
+}
+
+void* ordinary(std::size_t bytes) { return ::operator new(bytes, std::align_val_t{kAlignment}); }
+
+}  // namespace
+
+void* allocate(std::size_t bytes) {
+  Arena& a = arena();
+  if (bytes < kMinBytes || !a.on.load(std::memory_order_relaxed)) return ordinary(bytes);
+  const std::uintptr_t size = round_up(bytes, kAlignment);
+  {
+    std::lock_guard<std::mutex> lock(a.mutex);
+    if (!a.refused) {
+      if (void* p = a.take(size)) return p;
+      if (a.reserve(size))
+        if (void* p = a.take(size)) return p;
+      a.refused = true;
+    }
+  }
+  return ordinary(bytes);
+}
+
+void release(void* p, std::size_t bytes) noexcept {
+  if (p == nullptr) return;
+  Arena& a = arena();
+  const auto at = reinterpret_cast<std::uintptr_t>(p);
+  if (bytes >= kMinBytes) {
+    std::lock_guard<std::mutex> lock(a.mutex);
+    if (a.owns(at)) {
+      a.give_back(at, round_up(bytes, kAlignment));
+      return;
+    }
+  }
+  ::operator delete(p, std::align_val_t{kAlignment});
+}
+
+void enable(bool on) { arena().on.store(on, std::memory_order_relaxed); }
+bool enabled() { return arena().on.load(std::memory_order_relaxed); }
+
+Usage usage() {
+  Arena& a = arena();
+  std::lock_guard<std::mutex> lock(a.mutex);
+  return {a.reserved, a.in_use, a.allocations};
+}
+
+}  // namespace plugflow::huge_pages

@@ -1,0 +1,46 @@
+#pragma once
+// Memory for the large per-grain and per-slot arrays (AlignedVector), in
+// address ranges the kernel may back with 2 MiB transparent huge pages
+// (Linux, madvise(MADV_HUGEPAGE)).
+//
+// The force kernel gathers the partners' positions and velocities from
+// nine per-grain arrays, eight partners at a time, scattered over each
+// array: with 4 KiB pages a 20000-grain state spans about 360 pages, more
+// than the first-level TLB holds, and the gathers wait for page walks. In
+// 2 MiB pages the same arrays take two (bench/README.md, "Huge pages").
+//
+// Blocks of kMinBytes or more come from the arena: chunks of address space
+// reserved with MAP_NORESERVE (no memory until touched), handed out first
+// fit in address order, so that the arrays lie packed together; a freed
+// block's whole huge pages go back to the system at once (resident memory
+// stays what is in use). Smaller blocks, and every block when huge pages
+// are switched off (enable(false), or PLUGFLOW_HUGE_PAGES=off in the
+// environment) or unavailable (not Linux, mmap refused), are ordinary
+// 64-byte aligned allocations. Which page size backs an array changes no
+// result, only the time.
+#include <cstddef>
+
+namespace plugflow::huge_pages {
+
+inline constexpr std::size_t kMinBytes = std::size_t{64} << 10;
+inline constexpr std::size_t kAlignment = 64;  // a cache line
+
+// At least `bytes`, 64-byte aligned; throws std::bad_alloc.
+void* allocate(std::size_t bytes);
+// A block from allocate(), with the same size.
+void release(void* p, std::size_t bytes) noexcept;
+
+// Whether allocate() takes large blocks from the arena from now on (blocks
+// already handed out stay where they are). On by default unless
+// PLUGFLOW_HUGE_PAGES=off.
+void enable(bool on);
+bool enabled();
+
+struct Usage {
+  std::size_t reserved = 0;     // address space of the chunks
+  std::size_t in_use = 0;       // bytes handed out and not released
+  std::size_t allocations = 0;  // blocks handed out so far
+};
+Usage usage();
+
+}  // namespace plugflow::huge_pages

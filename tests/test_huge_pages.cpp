@@ -1,0 +1,144 @@
+// The huge-page arena behind AlignedVector (engine/huge_page_arena.hpp):
+// aligned blocks that do not overlap, freed ranges merged and reused,
+// ordinary memory when switched off, safe from two threads, and, where the
+// system offers transparent huge pages, memory in 2 MiB pages.
+#include <doctest/doctest.h>
+
+#include <omp.h>
+
+#include <cstdint>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "engine/aligned_vector.hpp"
+#include "engine/huge_page_arena.hpp"
+
+using namespace plugflow;
+
+namespace {
+std::uintptr_t address(const void* p) { return reinterpret_cast<std::uintptr_t>(p); }
+
+// The system's setting in /sys/kernel/mm/transparent_hugepage/FILE: the
+// word in brackets ("" when there is none).
+std::string thp_setting(const char* file) {
+  std::ifstream in(std::string("/sys/kernel/mm/transparent_hugepage/") + file);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const auto open = text.find('['), close = text.find(']');
+  return open == std::string::npos || close == std::string::npos ? "" : text.substr(open + 1, close - open - 1);
+}
+
+// AnonHugePages (kB) of the mapping of this process that holds p.
+long huge_kb_at(const void* p) {
+  std::ifstream smaps("/proc/self/smaps");
+  std::string line;
+  bool inside = false;
+  while (std::getline(smaps, line)) {
+    std::uintptr_t lo = 0, hi = 0;
+    char dash = 0;
+    std::istringstream head(line);
+    if (head >> std::hex >> lo >> dash >> hi && dash == '-') {
+      inside = address(p) >= lo && address(p) < hi;
+      continue;
+    }
+    if (inside && line.rfind("AnonHugePages:", 0) == 0) return std::stol(line.substr(14));
+  }
+  return -1;
+}
+}  // namespace
+
+TEST_CASE("huge pages: large blocks are aligned, apart, counted, and merged again when freed") {
+  huge_pages::enable(true);
+  // Larger than any block the other tests free, so that both come from
+  // the untouched part of a chunk, one after the other (first fit in
+  // address order). Only their ends are written: no memory for the rest.
+  const std::size_t first = std::size_t{24} << 20, second = (std::size_t{40} << 20) + 8;  // the second rounds up
+  const std::size_t second_rounded = (second + 63) / 64 * 64;
+  const huge_pages::Usage before = huge_pages::usage();
+  auto* a = static_cast<unsigned char*>(huge_pages::allocate(first));
+  auto* b = static_cast<unsigned char*>(huge_pages::allocate(second));
+  CHECK(address(a) % 64 == 0);
+  CHECK(address(b) % 64 == 0);
+  REQUIRE(address(b) == address(a) + first);
+  a[0] = a[first - 1] = 1;
+  b[0] = b[second - 1] = 2;
+  CHECK(a[first - 1] == 1);
+  const huge_pages::Usage held = huge_pages::usage();
+  CHECK(held.in_use - before.in_use == first + second_rounded);
+  CHECK(held.allocations - before.allocations == 2);
+  CHECK(held.reserved >= held.in_use);
+  huge_pages::release(a, first);
+  huge_pages::release(b, second);
+  CHECK(huge_pages::usage().in_use == before.in_use);
+  // The two freed blocks are one range again: a block of both sizes fits
+  // exactly where the first one was, and its memory is usable.
+  auto* both = static_cast<unsigned char*>(huge_pages::allocate(first + second_rounded));
+  CHECK(both == a);
+  both[0] = both[first + second_rounded - 1] = 3;
+  huge_pages::release(both, first + second_rounded);
+  CHECK(huge_pages::usage().in_use == before.in_use);
+}
+
+TEST_CASE("huge pages: small blocks and blocks taken while switched off are ordinary memory") {
+  huge_pages::enable(true);
+  const huge_pages::Usage before = huge_pages::usage();
+  void* tiny = huge_pages::allocate(huge_pages::kMinBytes - 1);
+  CHECK(huge_pages::usage().allocations == before.allocations);
+  huge_pages::enable(false);
+  CHECK_FALSE(huge_pages::enabled());
+  void* off = huge_pages::allocate(4 * huge_pages::kMinBytes);
+  CHECK(huge_pages::usage().allocations == before.allocations);
+  CHECK(address(tiny) % 64 == 0);
+  CHECK(address(off) % 64 == 0);
+  std::memset(off, 7, 4 * huge_pages::kMinBytes);
+  huge_pages::enable(true);
+  huge_pages::release(off, 4 * huge_pages::kMinBytes);  // released after switching on again: still ordinary
+  huge_pages::release(tiny, huge_pages::kMinBytes - 1);
+  CHECK(huge_pages::usage().in_use == before.in_use);
+}
+
+TEST_CASE("huge pages: two threads allocating and freeing at once get blocks that never overlap") {
+  huge_pages::enable(true);
+  const huge_pages::Usage before = huge_pages::usage();
+  int bad = 0;
+#pragma omp parallel num_threads(2) reduction(+ : bad)
+  {
+    const int me = omp_get_thread_num();
+    std::vector<std::pair<unsigned char*, std::size_t>> mine;
+    for (int k = 0; k < 200; ++k) {
+      const std::size_t bytes = huge_pages::kMinBytes * (1 + (k * 7 + me) % 5);
+      auto* p = static_cast<unsigned char*>(huge_pages::allocate(bytes));
+      std::memset(p, me * 64 + k % 64, bytes);
+      mine.emplace_back(p, bytes);
+      if (k % 3 == 2) {  // free one of the older blocks, after checking nobody wrote over it
+        auto& [q, n] = mine[mine.size() / 2];
+        const unsigned char want = q[0];
+        for (std::size_t i = 0; i < n; i += 4096) bad += q[i] != want ? 1 : 0;
+        huge_pages::release(q, n);
+        mine.erase(mine.begin() + static_cast<long>(mine.size() / 2));
+      }
+    }
+    for (auto& [q, n] : mine) {
+      const unsigned char want = q[0];
+      for (std::size_t i = 0; i < n; i += 4096) bad += q[i] != want || q[n - 1] != want ? 1 : 0;
+      huge_pages::release(q, n);
+    }
+  }
+  CHECK(bad == 0);
+  CHECK(huge_pages::usage().in_use == before.in_use);
+}
+
+TEST_CASE("huge pages: an AlignedVector of a few MB lies in huge pages where the system offers them") {
+  huge_pages::enable(true);
+  const std::string enabled = thp_setting("enabled"), defrag = thp_setting("defrag");
+  if (enabled != "always" && enabled != "madvise") {
+    MESSAGE("transparent huge pages are `" << enabled << "` here: nothing to check");
+    return;
+  }
+  AlignedVector<double> v(1 << 20, 1.0);  // 8 MiB, written: its pages are faulted in
+  const long kb = huge_kb_at(v.data());
+  CAPTURE(defrag);
+  CHECK(kb >= 2048);  // at least one 2 MiB page of the four it spans
+}
