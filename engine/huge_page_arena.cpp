@@ -23,7 +23,7 @@ namespace plugflow::huge_pages {
 namespace {
 
 constexpr std::uintptr_t kPage = std::uintptr_t{2} << 20;    // a transparent huge page on x86-64
-constexpr std::uintptr_t kChunk = std::uintptr_t{256} << 20;  // address space reserved at a time
+constexpr std::uintptr_t kChunk = std::uintptr_t{64} << 20;  // address space reserved at a time (or the block, if larger)
 
 std::uintptr_t round_up(std::uintptr_t v, std::uintptr_t to) { return (v + to - 1) / to * to; }
 std::uintptr_t round_down(std::uintptr_t v, std::uintptr_t to) { return v / to * to; }

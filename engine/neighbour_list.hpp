@@ -156,7 +156,7 @@ class NeighbourList {
   // found every lane's gap beyond the reach larger than clear_until[r]
   // minus the travel then. A build and an evaluation after unknown motion
   // forget them all.
-  std::vector<double> clear_until;  // per row
+  AlignedVector<double> clear_until;  // per row
   double travel = 0.0;
   // The mean flow the list's validity and its rows' clearances are
   // measured against (FlowReference): V = 0 after a build, until the

@@ -54,7 +54,7 @@ TEST_CASE("huge pages: large blocks are aligned, apart, counted, and merged agai
   // Larger than any block the other tests free, so that both come from
   // the untouched part of a chunk, one after the other (first fit in
   // address order). Only their ends are written: no memory for the rest.
-  const std::size_t first = std::size_t{24} << 20, second = (std::size_t{40} << 20) + 8;  // the second rounds up
+  const std::size_t first = std::size_t{12} << 20, second = (std::size_t{20} << 20) + 8;  // the second rounds up
   const std::size_t second_rounded = (second + 63) / 64 * 64;
   const huge_pages::Usage before = huge_pages::usage();
   auto* a = static_cast<unsigned char*>(huge_pages::allocate(first));
