@@ -58,6 +58,9 @@ TOML
 
 # lammps_input DATA STEPS THERMO [ANGLE [PROCESSORS_LINE]]: the same run for
 # LAMMPS, printing the mobile grains' kinetic energies at each thermo row.
+# newton on (LAMMPS's default): its loop on chute_20000 is 2% faster on one
+# rank and 5% on two than with newton off, which these benches used until
+# session 11.
 lammps_input() {
   local sin cos
   read -r sin cos < <(/usr/bin/python3 -c "import math; t = math.radians(${4:-24.0}); print(repr(math.sin(t)), repr(math.cos(t)))")
@@ -67,7 +70,7 @@ atom_style sphere
 dimension 3
 boundary p p f
 comm_modify vel yes
-newton off
+newton on
 ${5:-}
 read_data $1
 neighbor 0.1 bin

@@ -15,10 +15,12 @@
 # Both codes: kn 2e5, kt 2/7 kn, gamma_n 50, gamma_t 0 (LAMMPS dampflag 0),
 # mu 0.5, dt 1e-4, skin 0.1 (LAMMPS neighbor 0.1 bin, every step with
 # check), frozen type 2 (fix freeze; no base-base pairs), nve/sphere, gravity
-# 1 along (sin, 0, -cos), newton off, comm_modify vel yes; plugflow writes no
+# 1 along (sin, 0, -cos), newton on, comm_modify vel yes; plugflow writes no
 # dump frames, checkpoints or contact log. LAMMPS with 2 ranks: processors
 # 2 1 1 (the box split in x, both ranks get work), OMP_NUM_THREADS=1, and
-# mpi_yield_when_idle 1 (ranks yield while waiting, as plugflow's threads do).
+# Open MPI's default wait (ranks poll while they wait, as plugflow's OpenMP
+# threads spin by default; with mpi_yield_when_idle 1 LAMMPS's 2-rank loop
+# was 2% slower, session 11).
 # grain-steps/s counts mobile grains over the time loop (plugflow's "done:
 # N steps in T s", LAMMPS's "Loop time"); the wall time of the whole process (reading
 # the file, setup) is given beside it. KE = translational + rotational of
@@ -68,7 +70,7 @@ o = h5py.File('$work/pf/dump.h5', 'r')['observables']
 assert o['kinetic_translational']['step'][-1] == $steps
 print('%.10g' % (o['kinetic_translational']['value'][-1] + o['kinetic_rotational']['value'][-1]))")
     t0=$(now)
-    (cd "$work" && OMP_NUM_THREADS=1 mpirun --allow-run-as-root --mca mpi_yield_when_idle 1 -np "$threads" lmp -in "in_$threads.lmp" -log none > lmp.out 2>&1) \
+    (cd "$work" && OMP_NUM_THREADS=1 mpirun --allow-run-as-root -np "$threads" lmp -in "in_$threads.lmp" -log none > lmp.out 2>&1) \
       || { cat "$work/lmp.out" >&2; exit 1; }
     t1=$(now)
     wall[lammps_$threads]+=" $(calc "$t1 - $t0")"
