@@ -19,7 +19,7 @@ struct IdALess {
 };
 }  // namespace
 
-ContactTable::ContactTable(std::vector<ContactRecord> records) : records_(std::move(records)) {
+ContactTable::ContactTable(ContactRecords records) : records_(std::move(records)) {
   // The keys are unique, so any sort gives the same table; libstdc++'s
   // parallel one (with OpenMP) takes a list build's share of it off the
   // serial path.

@@ -5,7 +5,8 @@
 // streaming); between builds and in checkpoints it lives in this table.
 #include <cstdint>
 #include <utility>
-#include <vector>
+
+#include "engine/aligned_vector.hpp"
 
 namespace plugflow {
 
@@ -17,17 +18,22 @@ struct ContactRecord {
   double begin_height = 0.0;            // height of the contact point when it began, d
 };
 
+// In the huge-page arena with the list it comes from: at a list rebuild
+// the table takes the memory the kernel's buffers released
+// (huge_pages::return_memory) instead of adding to the peak.
+using ContactRecords = AlignedVector<ContactRecord>;
+
 class ContactTable {
  public:
   // Records must be unique per (id_a, id_b); sorts them for lookup.
-  explicit ContactTable(std::vector<ContactRecord> records = {});
+  explicit ContactTable(ContactRecords records = {});
   // The records [first, last) whose smaller id is id_a (they are adjacent),
   // for many lookups of one grain's contacts.
   std::pair<std::size_t, std::size_t> range_of(std::int64_t id_a) const;
-  const std::vector<ContactRecord>& records() const { return records_; }
+  const ContactRecords& records() const { return records_; }
 
  private:
-  std::vector<ContactRecord> records_;
+  ContactRecords records_;
 };
 
 }  // namespace plugflow

@@ -742,6 +742,7 @@ void release_force_buffers() {
   ForceScratch& s = force_scratch();
   for (AlignedVector<double>* v : s.velocity_buffers()) AlignedVector<double>().swap(*v);
   for (AlignedVector<double>* v : s.position_buffers()) AlignedVector<double>().swap(*v);
+  huge_pages::return_memory();  // else the freed buffers stay resident in huge pages partly in use
 }
 
 }  // namespace plugflow

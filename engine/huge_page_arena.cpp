@@ -8,12 +8,16 @@
 #include <iterator>
 #include <map>
 #include <mutex>
+#include <set>
 #include <new>
 #include <vector>
 
 #if defined(__linux__)
 #include <sys/mman.h>
 #define PLUGFLOW_HUGE_PAGES_AVAILABLE 1
+#ifndef MADV_COLLAPSE
+#define MADV_COLLAPSE 25  // Linux 6.1; older kernels refuse it
+#endif
 #else
 #define PLUGFLOW_HUGE_PAGES_AVAILABLE 0
 #endif
@@ -23,6 +27,7 @@ namespace plugflow::huge_pages {
 namespace {
 
 constexpr std::uintptr_t kPage = std::uintptr_t{2} << 20;    // a transparent huge page on x86-64
+constexpr std::uintptr_t kSmallPage = 4096;
 constexpr std::uintptr_t kChunk = std::uintptr_t{64} << 20;  // address space reserved at a time (or the block, if larger)
 
 std::uintptr_t round_up(std::uintptr_t v, std::uintptr_t to) { return (v + to - 1) / to * to; }
@@ -39,6 +44,12 @@ struct Arena {
   std::vector<std::pair<std::uintptr_t, std::uintptr_t>> chunks;  // start, end
   std::size_t reserved = 0, in_use = 0, allocations = 0;
   bool refused = false;  // mmap failed once: ordinary allocations from then on
+  // Whether the kernel makes a range huge pages again on request
+  // (MADV_COLLAPSE, Linux 6.1): then return_memory() may give back the free
+  // parts of huge pages in use (which splits them), and a block later
+  // taken there collapses them again. -1: not known yet (no chunk).
+  int collapses = -1;
+  std::set<std::uintptr_t> split;  // huge pages return_memory() split
   std::atomic<bool> on{on_by_default()};
 
   bool owns(std::uintptr_t p) const {
@@ -56,6 +67,10 @@ struct Arena {
     if (start > begin) munmap(raw, start - begin);
     if (end > stop) munmap(reinterpret_cast<void*>(stop), end - stop);
     madvise(reinterpret_cast<void*>(start), size, MADV_HUGEPAGE);  // refused (THP off): 4 KiB pages, no harm
+    if (collapses < 0) {  // a collapse of a page in use says whether the kernel has them
+      *reinterpret_cast<volatile char*>(start) = 0;  // the first block's page: touched soon in any case
+      collapses = madvise(reinterpret_cast<void*>(start), kPage, MADV_COLLAPSE) == 0 ? 1 : 0;
+    }
     chunks.emplace_back(start, stop);
     free.emplace(start, stop);
     reserved += size;
@@ -74,9 +89,39 @@ struct Arena {
       if (p + bytes < end) free.emplace(p + bytes, end);
       in_use += bytes;
       ++allocations;
+      rejoin(p, bytes);
       return reinterpret_cast<void*>(p);
     }
     return nullptr;
+  }
+
+  // The huge pages of a block just taken that return_memory() split: whole
+  // again, before the block's owner touches them.
+  void rejoin(std::uintptr_t p, std::uintptr_t bytes) {
+#if PLUGFLOW_HUGE_PAGES_AVAILABLE
+    for (auto it = split.lower_bound(round_down(p, kPage)); it != split.end() && *it < p + bytes;) {
+      madvise(reinterpret_cast<void*>(*it), kPage, MADV_COLLAPSE);
+      it = split.erase(it);
+    }
+#else
+    (void)p;
+    (void)bytes;
+#endif
+  }
+
+  // Every free 4 KiB page back to the system; huge pages that are partly
+  // in use are split (and remembered, for rejoin()).
+  void return_all() {
+#if PLUGFLOW_HUGE_PAGES_AVAILABLE
+    if (collapses != 1) return;
+    for (const auto& [start, stop] : free) {
+      const std::uintptr_t lo = round_up(start, kSmallPage), hi = round_down(stop, kSmallPage);
+      if (lo >= hi) continue;
+      madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_DONTNEED);
+      if (lo % kPage != 0) split.insert(round_down(lo, kPage));
+      if (hi % kPage != 0) split.insert(round_down(hi, kPage));
+    }
+#endif
   }
 
   void give_back(std::uintptr_t p, std::uintptr_t bytes) {
@@ -144,13 +189,19 @@ void release(void* p, std::size_t bytes) noexcept {
   ::operator delete(p, std::align_val_t{kAlignment});
 }
 
+void return_memory() {
+  Arena& a = arena();
+  std::lock_guard<std::mutex> lock(a.mutex);
+  a.return_all();
+}
+
 void enable(bool on) { arena().on.store(on, std::memory_order_relaxed); }
 bool enabled() { return arena().on.load(std::memory_order_relaxed); }
 
 Usage usage() {
   Arena& a = arena();
   std::lock_guard<std::mutex> lock(a.mutex);
-  return {a.reserved, a.in_use, a.allocations};
+  return {a.reserved, a.in_use, a.allocations, a.collapses == 1};
 }
 
 }  // namespace plugflow::huge_pages

@@ -30,6 +30,14 @@ void* allocate(std::size_t bytes);
 // A block from allocate(), with the same size.
 void release(void* p, std::size_t bytes) noexcept;
 
+// Gives the free memory in the arena back to the system now, down to 4 KiB
+// pages, where the kernel can make huge pages whole again on request
+// (MADV_COLLAPSE, Linux 6.1): the huge pages it splits are collapsed when a
+// block is next taken in them. For the moments before a peak, such as a
+// list rebuild (release_force_buffers); elsewhere only a freed block's
+// whole huge pages go back.
+void return_memory();
+
 // Whether allocate() takes large blocks from the arena from now on (blocks
 // already handed out stay where they are). On by default unless
 // PLUGFLOW_HUGE_PAGES=off.
@@ -40,6 +48,7 @@ struct Usage {
   std::size_t reserved = 0;     // address space of the chunks
   std::size_t in_use = 0;       // bytes handed out and not released
   std::size_t allocations = 0;  // blocks handed out so far
+  bool collapses = false;       // return_memory() can split huge pages (the kernel collapses them again)
 };
 Usage usage();
 

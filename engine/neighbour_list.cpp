@@ -229,6 +229,15 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
     max_depth_ = std::max<std::size_t>(max_depth_, deepest);
   }
   const std::size_t slots = group_offset[group_count];
+  if (slots > ux.capacity()) {  // the old slots are dead (their history is in `history`): freed first, so
+    AlignedVector<std::uint32_t>().swap(neighbour);  // that the new arrays can take their memory
+    AlignedVector<double>().swap(meff);
+    AlignedVector<double>().swap(ux);
+    AlignedVector<double>().swap(uy);
+    AlignedVector<double>().swap(uz);
+    AlignedVector<std::uint8_t>().swap(flags);
+    AlignedVector<double>().swap(clear_until);
+  }
   neighbour.assign(slots, 0);
   min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
   uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
@@ -251,7 +260,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
   forget_clearances();
   // Each grain's records as the smaller id: a lookup is then a scan of a few.
   std::vector<std::pair<std::uint32_t, std::uint32_t>> records_of(n);
-  const std::vector<ContactRecord>& records = history.records();
+  const ContactRecords& records = history.records();
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t i = 0; i < n; ++i) {
     const auto [first, last] = history.range_of(grains.id[i]);
@@ -316,7 +325,7 @@ std::size_t NeighbourList::held_count(std::size_t first, std::size_t last) const
   return held;
 }
 
-std::vector<ContactRecord> NeighbourList::held_records(const GrainStore& grains) const {
+ContactRecords NeighbourList::held_records(const GrainStore& grains) const {
   // In store order, as for_each_held: each block of grains counts its
   // contacts, then writes them from its offset (in parallel: a list build
   // takes this on every rebuild).
@@ -327,7 +336,7 @@ std::vector<ContactRecord> NeighbourList::held_records(const GrainStore& grains)
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t b = 0; b < blocks; ++b) offset[b + 1] = held_count(b * kBlock, std::min(n, (b + 1) * kBlock));
   for (std::size_t b = 0; b < blocks; ++b) offset[b + 1] += offset[b];
-  std::vector<ContactRecord> records(offset[blocks]);  // exactly: 56 B per contact, no growth slack
+  ContactRecords records(offset[blocks]);  // exactly: 56 B per contact, no growth slack
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t b = 0; b < blocks; ++b) {
     std::size_t at = offset[b];

@@ -96,7 +96,7 @@ class NeighbourList {
   // The same records in store order: all at once, or one at a time (a
   // checkpoint streams them to its file without a table: 56 B per
   // contact), and their number.
-  std::vector<ContactRecord> held_records(const GrainStore& grains) const;
+  ContactRecords held_records(const GrainStore& grains) const;
   template <class F>
   void for_each_held(const GrainStore& grains, F&& f) const;
   template <class F>  // those of grains first .. last - 1

@@ -27,7 +27,7 @@ struct CheckpointState {
   std::int64_t step = 0;
   SimulationSettings settings;
   GrainStore grains;  // all fields, in storage order (forces and x_built included)
-  std::vector<ContactRecord> contacts;  // tangential history keyed by id pairs (in the store order of the list it came from)
+  ContactRecords contacts;  // tangential history keyed by id pairs (in the store order of the list it came from)
   std::int64_t neighbour_builds = 0;
   EnergyBudget budget;
   EnergyTally last_tally, last_measured;

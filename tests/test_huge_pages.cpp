@@ -142,3 +142,52 @@ TEST_CASE("huge pages: an AlignedVector of a few MB lies in huge pages where the
   CAPTURE(defrag);
   CHECK(kb >= 2048);  // at least one 2 MiB page of the four it spans
 }
+
+namespace {
+long resident_kb() {
+  std::ifstream statm("/proc/self/statm");
+  long size = 0, resident = 0;
+  statm >> size >> resident;
+  return resident * 4;
+}
+}  // namespace
+
+TEST_CASE("huge pages: return_memory gives back the free part of a huge page in use, and it is whole again when taken") {
+  huge_pages::enable(true);
+  const std::size_t edge = 256 << 10, middle = 1536 << 10;  // three blocks inside one 2 MiB page
+  // A fresh huge page: a block that ends on one (its own pages come and go whole).
+  void* pad = huge_pages::allocate(2 << 20);
+  const std::uintptr_t next = address(pad) + (2 << 20);
+  auto* before = static_cast<unsigned char*>(huge_pages::allocate(edge));
+  auto* mid = static_cast<unsigned char*>(huge_pages::allocate(middle));
+  auto* after = static_cast<unsigned char*>(huge_pages::allocate(edge));
+  if (address(pad) % (2 << 20) != 0 || address(before) != next) {
+    MESSAGE("the arena's blocks are not where a fresh arena puts them: nothing to check");
+    for (auto [p, n] : {std::pair<void*, std::size_t>{pad, 2 << 20}, {before, edge}, {mid, middle}, {after, edge}})
+      huge_pages::release(p, n);
+    return;
+  }
+  std::memset(before, 1, edge);
+  std::memset(mid, 2, middle);
+  std::memset(after, 3, edge);
+  huge_pages::release(mid, middle);  // the page is still in use at both ends: nothing goes back yet
+  const long held = resident_kb();
+  huge_pages::return_memory();
+  const long returned = held - resident_kb();
+  if (!huge_pages::usage().collapses || thp_setting("enabled") == "never") {
+    CHECK(returned == 0);  // without collapse, huge pages in use are never split
+  } else {
+    CHECK(returned >= 1024);  // the middle 1.5 MiB (the page is split)
+    const long huge_split = huge_kb_at(mid);
+    auto* again = static_cast<unsigned char*>(huge_pages::allocate(middle));
+    CHECK(again == mid);
+    std::memset(again, 4, middle);
+    CHECK(huge_kb_at(again) - huge_split >= 2048);  // collapsed back into a huge page when taken
+    CHECK(before[edge - 1] == 1);      // the neighbours' contents survive the split and the collapse
+    CHECK(after[0] == 3);
+    huge_pages::release(again, middle);
+  }
+  huge_pages::release(before, edge);
+  huge_pages::release(after, edge);
+  huge_pages::release(pad, 2 << 20);
+}
