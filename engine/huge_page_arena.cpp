@@ -96,10 +96,13 @@ struct Arena {
   }
 
   // The huge pages of a block just taken that return_memory() split: whole
-  // again, before the block's owner touches them.
+  // again, before the block's owner touches them. A byte of the block in
+  // each is written first (the block's memory is the owner's to fill), so
+  // that a page with nothing left in it still has something to collapse.
   void rejoin(std::uintptr_t p, std::uintptr_t bytes) {
 #if PLUGFLOW_HUGE_PAGES_AVAILABLE
     for (auto it = split.lower_bound(round_down(p, kPage)); it != split.end() && *it < p + bytes;) {
+      *reinterpret_cast<volatile char*>(std::max(*it, p)) = 0;
       madvise(reinterpret_cast<void*>(*it), kPage, MADV_COLLAPSE);
       it = split.erase(it);
     }
