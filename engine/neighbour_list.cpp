@@ -237,6 +237,8 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
     AlignedVector<double>().swap(uz);
     AlignedVector<std::uint8_t>().swap(flags);
     AlignedVector<double>().swap(clear_until);
+    std::vector<std::int64_t>().swap(begin_step);
+    std::vector<double>().swap(begin_height);
   }
   neighbour.assign(slots, 0);
   min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
