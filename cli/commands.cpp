@@ -13,6 +13,7 @@
 #include "cli/scene_checks.hpp"
 #include "cli/signals.hpp"
 #include "cli/steady_watch.hpp"
+#include "engine/memory_census.hpp"
 #include "engine/scene_setup.hpp"
 #include "io/build_info.hpp"
 #include "io/checkpoint.hpp"
@@ -95,8 +96,9 @@ int drive(Simulation& sim, const Scene& scene, const std::string& scene_toml, co
        << static_cast<double>(sim.step - first_step) * static_cast<double>(sim.grains.mobile_count()) / seconds
        << " grain-steps/s, " << sim.list.builds() << " neighbour builds, energy budget residual "
        << obs.budget_residual << " (work done by gravity " << obs.work_gravity << ")";
-  std::cerr << done.str() << "\n";
-  log << done.str() << "\n" << std::flush;
+  const std::string memory = "memory: " + memory_census(sim).line(sim.grains.size());
+  std::cerr << done.str() << "\n" << memory << "\n";
+  log << done.str() << "\n" << memory << "\n" << std::flush;
   return 0;
 }
 

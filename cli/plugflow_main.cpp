@@ -2,11 +2,23 @@
 #include <CLI/CLI.hpp>
 
 #include <iostream>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "cli/commands.hpp"
 #include "io/build_info.hpp"
 
 int main(int argc, char** argv) {
+#if defined(__GLIBC__)
+  // Blocks of 256 KiB or more in their own mappings, given back to the
+  // system when freed. glibc's default threshold rises to the largest block
+  // freed so far (up to 32 MiB): after the data file's text is freed, the
+  // store's and the list's temporaries would be carved from the heap, and
+  // freed ones stay resident there (9 MB on the 125000-grain slab,
+  // bench/memory.sh).
+  mallopt(M_MMAP_THRESHOLD, 256 << 10);
+#endif
   CLI::App app{"plugflow: DEM of cohesive granular flow down a rough incline"};
   app.set_version_flag("--version", plugflow::build_stamp());
   app.require_subcommand(1);

@@ -6,6 +6,7 @@ add_library(plugflow_engine
   contact_history.cpp
   force_loop.cpp
   integrator.cpp
+  memory_census.cpp
   simulation.cpp
   scene_builder.cpp
   scene_setup.cpp

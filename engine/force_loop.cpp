@@ -745,4 +745,13 @@ void release_force_buffers() {
   huge_pages::return_memory();  // else the freed buffers stay resident in huge pages partly in use
 }
 
+std::size_t force_buffer_bytes() {
+  ForceScratch& s = force_scratch();
+  std::size_t bytes = 0;
+  for (AlignedVector<double>* v : s.velocity_buffers()) bytes += v->capacity() * sizeof(double);
+  for (AlignedVector<double>* v : s.position_buffers()) bytes += v->capacity() * sizeof(double);
+  for (const std::vector<ContactRow>& r : s.rows) bytes += r.capacity() * sizeof(ContactRow);
+  return bytes;
+}
+
 }  // namespace plugflow

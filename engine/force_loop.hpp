@@ -67,4 +67,7 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
 // temporaries take their place instead of adding to the peak.
 void release_force_buffers();
 
+// The bytes the calling thread's kernel buffers hold now (MemoryCensus).
+std::size_t force_buffer_bytes();
+
 }  // namespace plugflow

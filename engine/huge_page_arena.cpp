@@ -204,7 +204,16 @@ bool enabled() { return arena().on.load(std::memory_order_relaxed); }
 Usage usage() {
   Arena& a = arena();
   std::lock_guard<std::mutex> lock(a.mutex);
-  return {a.reserved, a.in_use, a.allocations, a.collapses == 1};
+  Usage u{a.reserved, a.in_use, a.allocations, a.collapses == 1, 0};
+#if PLUGFLOW_HUGE_PAGES_AVAILABLE
+  std::vector<unsigned char> present;
+  for (const auto& [start, stop] : a.chunks) {
+    present.resize((stop - start) / kSmallPage);
+    if (mincore(reinterpret_cast<void*>(start), stop - start, present.data()) != 0) continue;
+    for (unsigned char p : present) u.resident += (p & 1) ? kSmallPage : 0;
+  }
+#endif
+  return u;
 }
 
 }  // namespace plugflow::huge_pages

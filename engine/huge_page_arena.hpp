@@ -49,6 +49,7 @@ struct Usage {
   std::size_t in_use = 0;       // bytes handed out and not released
   std::size_t allocations = 0;  // blocks handed out so far
   bool collapses = false;       // return_memory() can split huge pages (the kernel collapses them again)
+  std::size_t resident = 0;     // bytes of the chunks in memory now (mincore)
 };
 Usage usage();
 
