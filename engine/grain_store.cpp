@@ -12,6 +12,10 @@ void GrainStore::resize(std::size_t n) {
   for_each_field([n](std::string_view, auto& field) { field.resize(n); });
 }
 
+void GrainStore::shrink_to_fit() {
+  for_each_field([](std::string_view, auto& field) { field.shrink_to_fit(); });
+}
+
 std::size_t GrainStore::add(std::int64_t grain_id, double px, double py, double pz, double r,
                             double m, bool is_frozen, std::int32_t grain_type) {
   const std::size_t k = size();

@@ -48,6 +48,9 @@ struct GrainStore {
   }
 
   void resize(std::size_t n);
+  // Every field's capacity down to its size: grains added one at a time
+  // leave up to twice the memory they need (Simulation::setup calls it).
+  void shrink_to_fit();
   // Appends one grain at rest; returns its index.
   std::size_t add(std::int64_t grain_id, double px, double py, double pz, double r, double m,
                   bool is_frozen, std::int32_t grain_type = 1);

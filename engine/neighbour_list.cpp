@@ -434,8 +434,7 @@ std::vector<std::uint32_t> NeighbourList::slot_order() const {
   std::vector<std::uint32_t> order;
   if (!reordered_) return order;
   order.reserve(slot_count());
-  for (std::size_t i = 0; i < count.size(); ++i)
-    for (std::size_t k = 0; k < count[i]; ++k) order.push_back(neighbour[slot(i, k)]);
+  for_each_in_slot_order([&](std::uint32_t j) { order.push_back(j); });
   return order;
 }
 

@@ -88,6 +88,14 @@ class NeighbourList {
   // list built from the same positions, that order again (a restart).
   std::vector<std::uint32_t> slot_order() const;
   void restore_order(const std::vector<std::uint32_t>& order);
+  // The same order, one partner at a time (a checkpoint streams it to its
+  // file: 4 B per slot), and whether there is one.
+  bool reordered() const { return reordered_; }
+  template <class F>
+  void for_each_in_slot_order(F&& f) const {
+    for (std::size_t i = 0; i < count.size(); ++i)
+      for (std::size_t k = 0; k < count[i]; ++k) f(neighbour[slot(i, k)]);
+  }
   // The cell size of the list's grid (and of cell_sort_order): the largest
   // diameter plus the reach and the skin.
   static double cell_size(const GrainStore& grains, double reach, double skin);

@@ -72,6 +72,7 @@ bool Simulation::list_expired(const DriftExtent& extent) {
 }
 
 void Simulation::setup() {
+  grains.shrink_to_fit();
   rebuild();
   const EnergyTally tally = compute_forces(grains, list, box, params, request(false, true, &initial_virial));
   check_health(tally);

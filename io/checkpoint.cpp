@@ -82,15 +82,41 @@ struct HeldContacts {
   }
 };
 
+// The list's slot order (NeighbourList::slot_order), written as cereal
+// writes a std::vector<std::uint32_t> (its size, then the values as one
+// binary run) but a few thousand values at a time, without the vector.
+struct StreamedSlotOrder {
+  const NeighbourList& list;
+  template <class Archive>
+  void save(Archive& ar) const {
+    if (!list.reordered()) {
+      ar(cereal::make_size_tag(static_cast<cereal::size_type>(0)));
+      return;
+    }
+    ar(cereal::make_size_tag(static_cast<cereal::size_type>(list.slot_count())));
+    std::uint32_t buffer[4096];
+    std::size_t filled = 0;
+    list.for_each_in_slot_order([&](std::uint32_t j) {
+      buffer[filled++] = j;
+      if (filled == std::size(buffer)) {
+        ar(cereal::binary_data(buffer, sizeof buffer));
+        filled = 0;
+      }
+    });
+    if (filled > 0) ar(cereal::binary_data(buffer, filled * sizeof(std::uint32_t)));
+  }
+};
+
 // The checkpoint's fields in file order, from a CheckpointState or (writing)
 // straight from a Simulation: the same bytes either way (Contacts: a
-// std::vector<ContactRecord> in store order, or HeldContacts).
-template <class Archive, class Contacts>
+// std::vector<ContactRecord> in store order, or HeldContacts; SlotOrder: a
+// std::vector<std::uint32_t>, or StreamedSlotOrder).
+template <class Archive, class Contacts, class SlotOrder>
 void archive_fields(Archive& ar, std::string& scene_toml, Box& box, std::int64_t& step, SimulationSettings& settings,
                     GrainStore& grains, Contacts& contacts, std::int64_t& neighbour_builds,
                     EnergyBudget& budget, EnergyTally& last_tally, EnergyTally& last_measured,
                     std::vector<ContactEnd>& pending_contact_ends, std::int64_t& contact_log_rows,
-                    FlowReference& flow, std::vector<std::uint32_t>& slot_order) {
+                    FlowReference& flow, SlotOrder& slot_order) {
   ar(scene_toml, box, step, settings, grains, contacts, neighbour_builds, budget, last_tally, last_measured,
      pending_contact_ends, contact_log_rows);
   // Version 2 has no mean flow (the list resumes with V = 0 until its next
@@ -339,7 +365,7 @@ void write_checkpoint(const std::string& path, const Simulation& sim, const std:
   EnergyBudget budget = sim.budget;
   EnergyTally last_tally = sim.last_tally, last_measured = sim.last_measured;
   FlowReference& flow = const_cast<FlowReference&>(sim.list.flow);  // written, not changed
-  std::vector<std::uint32_t> slot_order = sim.list.slot_order();
+  StreamedSlotOrder slot_order{sim.list};
   write_checkpoint_file(path, [&](cereal::BinaryOutputArchive& ar) {
     archive_fields(ar, scene, box, step, settings, const_cast<GrainStore&>(sim.grains), contacts, builds, budget,
                    last_tally, last_measured, const_cast<std::vector<ContactEnd>&>(sim.ended_contacts), rows, flow,

@@ -21,6 +21,7 @@ namespace {
 
 constexpr hsize_t kSeriesChunk = 1024;       // rows per chunk of step, time and observables
 constexpr std::size_t kChunkBytes = 1 << 20; // target size of a per-grain chunk
+constexpr std::size_t kPieceGrains = 8192;    // grains per write of an interleaved element (a 196 KB buffer)
 constexpr hsize_t kMaxFramesPerChunk = 64;
 constexpr std::size_t kObservableBatch = 256;  // buffered observables rows before a write
 // Fill value of the step datasets. Shrinking a dataset (reopen) overwrites
@@ -173,6 +174,13 @@ struct H5mdWriter::Impl {
     commit_observables();
   }
 
+  // Element e has a row for this frame (its first write_row_part).
+  void extend(Series& s) {
+    std::vector<hsize_t> dims{frames + 1};
+    dims.insert(dims.end(), s.shape.begin(), s.shape.end());
+    checked(H5Dset_extent(s.value.get(), dims.data()), path, "cannot extend " + s.name + "/value");
+  }
+
   void write_element(ElementIndex e, hid_t type, const void* data) {
     Series& s = elements[e];
     write_rows(s.value.get(), s.shape, frames, 1, type, data, path, s.name + "/value");
@@ -192,27 +200,31 @@ struct H5mdWriter::Impl {
                                   std::to_string(9 * n) + ")");
 
     // Phase 1: value and time of every element (and buffered observables).
-    f64.resize(3 * n);
-    const auto interleave = [&](const AlignedVector<double>& a, const AlignedVector<double>& b,
-                                const AlignedVector<double>& c) {
-      for (std::size_t i = 0; i < n; ++i) {
-        f64[3 * i] = a[i];
-        f64[3 * i + 1] = b[i];
-        f64[3 * i + 2] = c[i];
+    // The store's arrays, three to a row of (n, 3), go through a buffer
+    // of kPieceGrains grains at a time (24 B per grain for the whole frame
+    // at once, kept between frames: 3 MB at 125000 grains).
+    write_element(kId, H5T_NATIVE_INT64, g.id.data());  // extends each element to this frame
+    // a, b, c: the three columns, as functions of the grain.
+    const auto interleave = [&](ElementIndex e, auto a, auto b, auto c, auto& buffer, hid_t type) {
+      Series& s = elements[e];
+      extend(s);
+      for (std::size_t first = 0; first < n; first += kPieceGrains) {
+        const std::size_t count = std::min(kPieceGrains, n - first);
+        buffer.resize(3 * count);
+        for (std::size_t k = 0; k < count; ++k) {
+          buffer[3 * k] = a(first + k);
+          buffer[3 * k + 1] = b(first + k);
+          buffer[3 * k + 2] = c(first + k);
+        }
+        write_row_part(s.value.get(), s.shape, frames, first, count, type, buffer.data(), path, s.name + "/value");
       }
-      return f64.data();
     };
-    write_element(kPosition, H5T_NATIVE_DOUBLE, interleave(g.x, g.y, g.z));
-    write_element(kVelocity, H5T_NATIVE_DOUBLE, interleave(g.vx, g.vy, g.vz));
-    write_element(kOmega, H5T_NATIVE_DOUBLE, interleave(g.wx, g.wy, g.wz));
-    write_element(kId, H5T_NATIVE_INT64, g.id.data());
-    i32.resize(3 * n);
-    for (std::size_t i = 0; i < n; ++i) {
-      i32[3 * i] = g.image_x[i];
-      i32[3 * i + 1] = g.image_y[i];
-      i32[3 * i + 2] = 0;
-    }
-    write_element(kImage, H5T_NATIVE_INT32, i32.data());
+    const auto column = [](const auto& v) { return [&v](std::size_t i) { return v[i]; }; };
+    const auto zero = [](std::size_t) { return std::int32_t{0}; };
+    interleave(kPosition, column(g.x), column(g.y), column(g.z), f64, H5T_NATIVE_DOUBLE);
+    interleave(kVelocity, column(g.vx), column(g.vy), column(g.vz), f64, H5T_NATIVE_DOUBLE);
+    interleave(kOmega, column(g.wx), column(g.wy), column(g.wz), f64, H5T_NATIVE_DOUBLE);
+    interleave(kImage, column(g.image_x), column(g.image_y), zero, i32, H5T_NATIVE_INT32);
     write_element(kVirial, H5T_NATIVE_DOUBLE, virial.data());
     write_element(kFrozen, H5T_NATIVE_UINT8, g.frozen.data());
     for (Series& s : elements)

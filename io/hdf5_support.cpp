@@ -159,6 +159,19 @@ hsize_t extent0(hid_t ds, const std::string& path, const std::string& what) {
 }
 
 // Sets the number of rows of ds to start + count and writes rows [start, start + count).
+namespace {
+// The block [offset, offset + counts) of ds, from contiguous memory.
+void write_block(hid_t ds, const std::vector<hsize_t>& offset, const std::vector<hsize_t>& counts, hid_t type,
+                 const void* data, const std::string& path, const std::string& what) {
+  Handle fspace = checked(H5Dget_space(ds), H5Sclose, path, "cannot get dataspace of " + what);
+  checked(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, offset.data(), nullptr, counts.data(), nullptr),
+          path, "cannot select rows of " + what);
+  Handle mspace = checked(H5Screate_simple(static_cast<int>(counts.size()), counts.data(), nullptr), H5Sclose,
+                          path, "cannot create dataspace");
+  checked(H5Dwrite(ds, type, mspace.get(), fspace.get(), H5P_DEFAULT, data), path, "cannot write " + what);
+}
+}  // namespace
+
 void write_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t start, hsize_t count,
                 hid_t type, const void* data, const std::string& path, const std::string& what) {
   std::vector<hsize_t> dims{start + count}, offset{start}, counts{count};
@@ -168,12 +181,17 @@ void write_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t start, hsiz
     counts.push_back(s);
   }
   checked(H5Dset_extent(ds, dims.data()), path, "cannot extend " + what);
-  Handle fspace = checked(H5Dget_space(ds), H5Sclose, path, "cannot get dataspace of " + what);
-  checked(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, offset.data(), nullptr, counts.data(), nullptr),
-          path, "cannot select rows of " + what);
-  Handle mspace = checked(H5Screate_simple(static_cast<int>(counts.size()), counts.data(), nullptr), H5Sclose,
-                          path, "cannot create dataspace");
-  checked(H5Dwrite(ds, type, mspace.get(), fspace.get(), H5P_DEFAULT, data), path, "cannot write " + what);
+  write_block(ds, offset, counts, type, data, path, what);
+}
+
+void write_row_part(hid_t ds, const std::vector<hsize_t>& shape, hsize_t row, hsize_t first, hsize_t count,
+                    hid_t type, const void* data, const std::string& path, const std::string& what) {
+  std::vector<hsize_t> offset{row, first}, counts{1, count};
+  for (std::size_t d = 1; d < shape.size(); ++d) {
+    offset.push_back(0);
+    counts.push_back(shape[d]);
+  }
+  write_block(ds, offset, counts, type, data, path, what);
 }
 
 void set_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t rows, const std::string& path,

@@ -106,6 +106,11 @@ void write_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t start, hsiz
                 const void* data, const std::string& path, const std::string& what);
 void set_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t rows, const std::string& path,
               const std::string& what);
+// Of a dataset [rows, shape[0], shape[1:]...] with at least row + 1 rows:
+// writes [row, first .. first + count, all of the rest] (a frame written a
+// piece of the grains at a time).
+void write_row_part(hid_t ds, const std::vector<hsize_t>& shape, hsize_t row, hsize_t first, hsize_t count,
+                    hid_t type, const void* data, const std::string& path, const std::string& what);
 
 // Rows [first, first + rows) of a 1-D or row-major dataset's first dimension
 // (1-D datasets only: the element count is rows).

@@ -29,3 +29,20 @@ TEST_CASE("checkpoint: written from the simulation, byte for byte the file of a 
   CHECK(back.grains.x == sim.grains.x);
   CHECK(back.contacts.size() == sim.list.extract_history(sim.grains).records().size());
 }
+
+TEST_CASE("checkpoint: a reordered list's slot order streams to the file as the captured state writes it") {
+  Simulation sim = falling_pile(2500, 0.0, 10.0);
+  sim.setup();
+  while (sim.time() < 0.3) sim.advance();
+  sim.list.reorder(sim.grains, sim.box);  // as a long-lived list is (FlowReference)
+  REQUIRE(sim.list.reordered());
+  REQUIRE(sim.list.slot_count() > 2 * 4096);  // more than one of the writer's pieces, and a partial last one
+  ScratchDir dir;
+  const std::string direct = dir.path_of("direct.pfck"), captured = dir.path_of("captured.pfck");
+  write_checkpoint(direct, sim, "scene text", 0);
+  const CheckpointState state = capture_checkpoint(sim, "scene text", 0);
+  REQUIRE(state.slot_order.size() == sim.list.slot_count());
+  write_checkpoint(captured, state);
+  CHECK(read_file(direct) == read_file(captured));
+  CHECK(read_checkpoint(direct).slot_order == sim.list.slot_order());
+}
