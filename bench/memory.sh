@@ -17,6 +17,9 @@
 # contact log; its end-of-run checkpoint (a copy of the state while it is
 # written) is part of its peak. B/grain over all grains (mobile and frozen);
 # "marginal" = (peak at 125000 - peak at 5000) / (grains difference).
+# plugflow's own census of what it holds (`memory:` at the end of a run:
+# store, list, history, flow reference, kernel buffers, per grain) is
+# printed under the table.
 # Prints the table and writes it to bench/results/memory.txt with the machine.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -32,7 +35,7 @@ sizes=(5000 125000)
 for n in "${sizes[@]}"; do "$root/bench/make_chute_state.sh" "$n" "$states/chute_$n.data" > /dev/null; done
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 peak_kb() { sed -n 's/.*Maximum resident set size (kbytes): //p' "$1"; }
-declare -A rss grains builds
+declare -A rss grains builds census
 for n in "${sizes[@]}"; do
   data="$states/chute_$n.data"
   grains[$n]=$(count_atoms "$data")
@@ -41,6 +44,7 @@ for n in "${sizes[@]}"; do
     > "$work/out" 2>&1 || { cat "$work/out" >&2; exit 1; }
   rss[plugflow_$n]=$(peak_kb "$work/time_pf")
   builds[plugflow_$n]=$(grep -oP '[0-9]+(?= neighbour builds)' "$work/out" | tail -1)
+  census[$n]=$(sed -n 's/^memory: //p' "$work/out" | tail -1)
   lammps_input "$data" "$steps" "$steps" > "$work/in.lmp"
   (cd "$work" && OMP_NUM_THREADS=1 /usr/bin/time -v -o time_lmp lmp -in in.lmp -log none > lmp.out 2>&1) \
     || { cat "$work/lmp.out" >&2; exit 1; }
@@ -64,4 +68,5 @@ out="$root/bench/results/memory.txt"
     done
   done
   echo "# goal: plugflow under 400 B/grain on the 125000-grain slab"
+  for n in "${sizes[@]}"; do echo "# plugflow's census at the end of the ${grains[$n]}-grain run (MB = MiB): ${census[$n]}"; done
 } | tee "$out"
