@@ -37,7 +37,7 @@ g = 1.0
 kn = 200000.0
 kt = 57142.857142857145
 gamma_n = 50.0
-gamma_t = 0.0
+gamma_t = ${GAMMA_T:-0.0}
 mu = 0.5
 [cohesion]
 A = 0.0
@@ -54,6 +54,12 @@ checkpoint_minutes = 0
 [contacts]
 log = false
 TOML
+}
+
+# GAMMA_T in the environment (default 0): the tangential damping of both
+# codes (LAMMPS: gamma_t and dampflag 1; with 0, dampflag 0 turns it off).
+lammps_tangential_damping() {
+  if [[ "$(calc "${GAMMA_T:-0} != 0")" == 1 ]]; then echo "${GAMMA_T} 0.5 1"; else echo "NULL 0.5 0"; fi
 }
 
 # lammps_input DATA STEPS THERMO [ANGLE [PROCESSORS_LINE]]: the same run for
@@ -75,7 +81,7 @@ ${5:-}
 read_data $1
 neighbor 0.1 bin
 neigh_modify delay 0 every 1 check yes exclude type 2 2
-pair_style gran/hooke/history 200000 NULL 50 NULL 0.5 0
+pair_style gran/hooke/history 200000 NULL 50 $(lammps_tangential_damping)
 pair_coeff * *
 group mobile type 1
 group base type 2

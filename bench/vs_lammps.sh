@@ -12,7 +12,7 @@
 # `plugflow export-lammps`. STEPS default 20000, PAIRS default 3.
 # ANGLE=24 (degrees) and PLUGFLOW=path/to/plugflow in the environment.
 #
-# Both codes: kn 2e5, kt 2/7 kn, gamma_n 50, gamma_t 0 (LAMMPS dampflag 0),
+# Both codes: kn 2e5, kt 2/7 kn, gamma_n 50, gamma_t 0 (LAMMPS dampflag 0; GAMMA_T=25 in the environment: both damped),
 # mu 0.5, dt 1e-4, skin 0.1 (LAMMPS neighbor 0.1 bin, every step with
 # check), frozen type 2 (fix freeze; no base-base pairs), nve/sphere, gravity
 # 1 along (sin, 0, -cos), newton on, comm_modify vel yes; plugflow writes no
@@ -46,6 +46,7 @@ else
   cp "$state" "$work/start.data"
   name=$(basename "$state" .data)
 fi
+[[ "$(calc "${GAMMA_T:-0} != 0")" == 1 ]] && name+="_gamma_t${GAMMA_T}"
 lammps_input start.data "$steps" "$thermo" "$angle" > "$work/in_1.lmp"
 lammps_input start.data "$steps" "$thermo" "$angle" "processors 2 1 1" > "$work/in_2.lmp"
 plugflow_scene start.data "$steps" "$thermo" "$angle" > "$work/scene.toml"
@@ -86,7 +87,7 @@ mkdir -p "$root/bench/results"
 {
   machine
   echo "# LAMMPS $(lmp -h | sed -n 's/.*Simulator - //p' | head -1), $(mpirun --version 2>&1 | head -1)"
-  echo "# state: $state ($total grains, $mobile mobile), $steps steps from it, theta = $angle, A = 0, dt = 1e-4, skin 0.1"
+  echo "# state: $state ($total grains, $mobile mobile), $steps steps from it, theta = $angle, A = 0, gamma_t = ${GAMMA_T:-0}, dt = 1e-4, skin 0.1"
   echo "# alternating runs (plugflow 1, lammps 1, plugflow 2, lammps 2) x $pairs; medians; grain-steps/s = mobile grains x steps / loop time"
   printf "%-9s %7s %10s %14s %10s %14s %10s\n" code threads "loop s" "(min-max)" "wall s" "grain-steps/s" "ns/g-step"
   declare -A rate_of
