@@ -5,6 +5,7 @@
 // streaming); between builds and in checkpoints it lives in this table.
 #include <cstdint>
 #include <utility>
+#include <vector>
 
 #include "engine/aligned_vector.hpp"
 
@@ -25,7 +26,8 @@ using ContactRecords = AlignedVector<ContactRecord>;
 
 class ContactTable {
  public:
-  // Records must be unique per (id_a, id_b); sorts them for lookup.
+  // Records must be unique per (id_a, id_b); puts them in order for lookup:
+  // grouped by id_a, in buckets where the ids are dense, else sorted.
   explicit ContactTable(ContactRecords records = {});
   // The records [first, last) whose smaller id is id_a (they are adjacent),
   // for many lookups of one grain's contacts.
@@ -34,6 +36,9 @@ class ContactTable {
 
  private:
   ContactRecords records_;
+  // Dense ids: the records of id_a = first_id_ + k are [start_[k], start_[k + 1]).
+  std::int64_t first_id_ = 0;
+  std::vector<std::uint32_t> start_;
 };
 
 }  // namespace plugflow

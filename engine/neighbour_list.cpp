@@ -1,6 +1,8 @@
 #include "engine/neighbour_list.hpp"
 #include "engine/parallel.hpp"
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -23,6 +25,16 @@ inline double near_image(double d, double length) {
   return Box::image_near(d, length);
 }
 
+// r_ij^2 as the search and the fill both take it (the same arithmetic:
+// the fill orders partners by it).
+inline double squared_distance(double xi, double yi, double zi, double xj, double yj, double zj, double lx,
+                               double ly) {
+  const double dx = near_image(xi - xj, lx);
+  const double dy = near_image(yi - yj, ly);
+  const double dz = zi - zj;
+  return dx * dx + dy * dy + dz * dz;
+}
+
 // Calls f(j, r_ij^2, near) for every grain j of the 27 cells around grain
 // i's (j != i; periodic in x and y), near: closer than R_i + R_j + extra.
 // Every candidate is passed, so that callers count and collect without a
@@ -41,11 +53,8 @@ void for_each_near(const CellGrid& grid, const GrainStore& grains, const Box& bo
   auto visit = [&](std::uint32_t s0, std::uint32_t s1) {
     for (std::uint32_t s = s0; s < s1; ++s) {
       const std::uint32_t j = slot_grain[s];
-      const double dx = near_image(xi - px[j], lx);
-      const double dy = near_image(yi - py[j], ly);
-      const double dz = zi - pz[j];
       const double range = ri + pr[j];
-      const double rsq = dx * dx + dy * dy + dz * dz;
+      const double rsq = squared_distance(xi, yi, zi, px[j], py[j], pz[j], lx, ly);
       f(j, rsq, (rsq < range * range) & (j != i));
     }
   };
@@ -108,12 +117,6 @@ void CellGrid::build(const GrainStore& grains, const Box& box, double min_cell_s
   for (std::size_t i = 0; i < n; ++i) grain_of_slot[fill[cell_of_grain[i]]++] = static_cast<std::uint32_t>(i);
 }
 
-void CellGrid::renumber(const std::vector<std::size_t>& order) {
-  std::vector<std::uint32_t> new_index(order.size());
-  for (std::size_t k = 0; k < order.size(); ++k) new_index[order[k]] = static_cast<std::uint32_t>(k);
-  for (std::uint32_t& i : grain_of_slot) i = new_index[i];
-}
-
 int CellGrid::cell_of(double x, double y, double z) const {
   const int cx = clamp_index(x / size_x, nx);
   const int cy = clamp_index(y / size_y, ny);
@@ -141,20 +144,28 @@ int CellGrid::neighbour_cells(int cx, int cy, int cz, int out[27]) const {
 
 void NeighbourList::build(const GrainStore& grains, const Box& box, double reach, double skin,
                           const ContactTable& history) {
-  CellGrid grid;
-  grid.build(grains, box, cell_size(grains, reach, skin));
-  count_neighbours(grains, box, grid, reach, skin, nullptr);
-  lay_out_and_fill(grains, box, grid, reach, skin, history);
+  free_slots();
+  Found found;
+  {
+    CellGrid grid;
+    grid.build(grains, box, cell_size(grains, reach, skin));
+    search(grains, box, grid, reach, skin, nullptr, found);
+  }
+  lay_out_and_fill(grains, box, found, {}, {}, history);
   flow.reset(grains.size(), cell_size(grains, reach, skin));
 }
 
 void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
                                    const ContactTable& history) {
   const std::size_t n = grains.size();
-  CellGrid grid;
-  grid.build(grains, box, cell_size(grains, reach, skin));
+  free_slots();
+  Found found;
   std::vector<std::uint32_t> in_reach;
-  count_neighbours(grains, box, grid, reach, skin, &in_reach);
+  {
+    CellGrid grid;
+    grid.build(grains, box, cell_size(grains, reach, skin));
+    search(grains, box, grid, reach, skin, &in_reach, found);
+  }
   std::vector<std::size_t> order(n);
   std::iota(order.begin(), order.end(), 0);
   for (std::size_t w = 0; w < n; w += kBalanceWindow)
@@ -166,11 +177,11 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   AlignedVector<std::uint32_t> counted(n);
   for (std::size_t k = 0; k < n; ++k) counted[k] = count[order[k]];
   count.swap(counted);
-  grid.renumber(order);  // the fill sorts each grain's candidates by distance and id: order within a cell is moot
   AlignedVector<std::uint32_t>().swap(counted);  // not kept through the fill
   std::vector<std::uint32_t>().swap(in_reach);
-  std::vector<std::size_t>().swap(order);
-  lay_out_and_fill(grains, box, grid, reach, skin, history);
+  std::vector<std::uint32_t> new_of(n);
+  for (std::size_t k = 0; k < n; ++k) new_of[order[k]] = static_cast<std::uint32_t>(k);
+  lay_out_and_fill(grains, box, found, order, new_of, history);
   flow.reset(n, cell_size(grains, reach, skin));
 }
 
@@ -179,43 +190,82 @@ double NeighbourList::cell_size(const GrainStore& grains, double reach, double s
   return 2.0 * max_radius + reach + skin;
 }
 
-void NeighbourList::count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach,
-                                     double skin, std::vector<std::uint32_t>* in_reach) {
+void NeighbourList::free_slots() {
+  slots_before_ = padded_slot_count();
+  AlignedVector<std::uint32_t>().swap(neighbour);
+  AlignedVector<double>().swap(meff);
+  AlignedVector<double>().swap(ux);
+  AlignedVector<double>().swap(uy);
+  AlignedVector<double>().swap(uz);
+  AlignedVector<std::uint8_t>().swap(flags);
+  AlignedVector<double>().swap(clear_until);
+  std::vector<std::int64_t>().swap(begin_step);
+  std::vector<double>().swap(begin_height);
+}
+
+void NeighbourList::search(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
+                           std::vector<std::uint32_t>* in_reach, Found& found) {
   const std::size_t n = grains.size();
+  const std::size_t expected = slots_before_ > 0 ? slots_before_ : 12 * n;  // the list before is a good guess
   count.assign(n, 0);
   if (in_reach) in_reach->assign(n, 0);
-#pragma omp parallel for schedule(dynamic, 256) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    if (grains.frozen[i]) continue;
-    std::uint32_t listed = 0, interacting = 0;
-    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq, bool near) {
-      const double interact = grains.radius[i] + grains.radius[j] + reach;
-      interacting += near & (rsq < interact * interact) ? 1 : 0;
-      listed += near ? 1 : 0;
-    });
-    count[i] = listed;
-    if (in_reach) (*in_reach)[i] = interacting;
+  const std::size_t pieces = (n + Found::kSearchPiece - 1) / Found::kSearchPiece;
+  found.thread_of.assign(pieces, 0);
+  found.first.assign(n, 0);
+  found.partners.clear();
+  // Each thread's partners in one array in the arena (not malloc's heap,
+  // whose freed pages would stay resident beside the history that follows).
+#pragma omp parallel if (n > parallel_threshold())
+  {
+#pragma omp single
+    found.partners.resize(omp_get_num_threads());
+    AlignedVector<std::uint32_t>& partners = found.partners[omp_get_thread_num()];
+    partners.reserve(expected * 5 / 4 / found.partners.size() + 64);
+    std::vector<std::uint32_t> seen(256);  // a grain's candidates, the near ones first
+#pragma omp for schedule(dynamic, 1)
+    for (std::size_t p = 0; p < pieces; ++p) {
+      found.thread_of[p] = static_cast<std::uint32_t>(omp_get_thread_num());
+      for (std::size_t i = p * Found::kSearchPiece; i < std::min(n, (p + 1) * Found::kSearchPiece); ++i) {
+        found.first[i] = static_cast<std::uint32_t>(partners.size());
+        if (grains.frozen[i]) continue;
+        std::uint32_t interacting = 0, near_ones = 0;
+        for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq, bool near) {
+          if (near_ones == seen.size()) seen.resize(2 * seen.size());  // (a branch never taken: 256 is many)
+          seen[near_ones] = j;  // kept only if near: no branch on it (one in five is)
+          near_ones += near ? 1 : 0;
+          const double interact = grains.radius[i] + grains.radius[j] + reach;
+          interacting += near & (rsq < interact * interact) ? 1 : 0;
+        });
+        partners.insert(partners.end(), seen.begin(), seen.begin() + near_ones);
+        count[i] = near_ones;
+        if (in_reach) (*in_reach)[i] = interacting;
+      }
+    }
   }
 }
 
-void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach,
-                                     double skin, const ContactTable& history) {
+void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, Found& found,
+                                     const std::vector<std::size_t>& old_of, const std::vector<std::uint32_t>& new_of,
+                                     const ContactTable& history) {
   const std::size_t n = grains.size();
   const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
 
-  // The neighbours of grain i within reach + skin, nearest first (ties by id).
+  // Grain i's partners from the search, nearest first (ties by id).
   using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
   auto candidates = [&](std::size_t i, std::vector<Candidate>& out) {
-    if (out.size() < count[i] + 1) out.resize(count[i] + 1);  // count[i] near ones, then one written and not kept
-    std::size_t found = 0;
-    for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq, bool near) {
-      out[found] = {rsq, j};
-      found += near ? 1 : 0;
-    });
-    std::sort(out.begin(), out.begin() + found, [&](const Candidate& a, const Candidate& b) {
+    const std::size_t at_search = old_of.empty() ? i : old_of[i], listed = count[i];
+    const std::uint32_t* partner = found.of(at_search);
+    if (out.size() < listed) out.resize(listed);
+    for (std::size_t k = 0; k < listed; ++k) {
+      const std::uint32_t j = new_of.empty() ? partner[k] : new_of[partner[k]];
+      out[k] = {squared_distance(grains.x[i], grains.y[i], grains.z[i], grains.x[j], grains.y[j], grains.z[j], box.lx,
+                                 box.ly),
+                j};
+    }
+    std::sort(out.begin(), out.begin() + listed, [&](const Candidate& a, const Candidate& b) {
       return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
     });
-    return found;  // == count[i]: the same arithmetic as the count
+    return listed;
   };
 
   // The counts are in; lay out the groups, then fill them.
@@ -229,25 +279,39 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
     max_depth_ = std::max<std::size_t>(max_depth_, deepest);
   }
   const std::size_t slots = group_offset[group_count];
-  if (slots > ux.capacity()) {  // the old slots are dead (their history is in `history`): freed first, so
-    AlignedVector<std::uint32_t>().swap(neighbour);  // that the new arrays can take their memory
-    AlignedVector<double>().swap(meff);
-    AlignedVector<double>().swap(ux);
-    AlignedVector<double>().swap(uy);
-    AlignedVector<double>().swap(uz);
-    AlignedVector<std::uint8_t>().swap(flags);
-    AlignedVector<double>().swap(clear_until);
-    std::vector<std::int64_t>().swap(begin_step);
-    std::vector<double>().swap(begin_height);
-  }
-  neighbour.assign(slots, 0);
   min_radius_ = n > 0 ? *std::min_element(grains.radius.begin(), grains.radius.end()) : 0.0;
   uniform_radius_ = n > 0 && max_radius == min_radius_ ? min_radius_ : 0.0;
   const auto [lightest, heaviest] = std::minmax_element(grains.mass.begin(), grains.mass.end());
   uniform_mass_ = n > 0 && *lightest == *heaviest ? *lightest : 0.0;
   const bool one_kind = this->one_kind();  // the kernel computes meff then
+
+  // First the partners, nearest first, and what follows from them alone...
+  neighbour.assign(slots, 0);
   if (one_kind) AlignedVector<double>().swap(meff);
   else meff.assign(slots, 0.0);
+  flags.assign(slots, 0);
+  forget_clearances();
+#pragma omp parallel if (n > parallel_threshold())
+  {
+    std::vector<Candidate> nearest;
+#pragma omp for schedule(dynamic, 32)
+    for (std::size_t G = 0; G < group_count; ++G) {
+      for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
+        if (grains.frozen[i]) continue;
+        const std::size_t listed = candidates(i, nearest);
+        for (std::size_t k = 0; k < listed; ++k) {
+          const std::size_t s = slot(i, k);
+          const std::uint32_t j = nearest[k].second;
+          neighbour[s] = j;
+          const double mi = grains.mass[i], mj = grains.mass[j];
+          if (!one_kind) meff[s] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
+          const bool speaks = grains.frozen[j] || grains.id[i] < grains.id[j];
+          flags[s] = (speaks ? kSpeaks : 0) | (grains.frozen[j] ? kPartnerFrozen : 0);
+        }
+      }
+    }
+  }
+  found = Found{};  // ...then the history, in the search's memory
   ux.assign(slots, 0.0);
   uy.assign(slots, 0.0);
   uz.assign(slots, 0.0);
@@ -258,53 +322,34 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, c
     std::vector<std::int64_t>().swap(begin_step);
     std::vector<double>().swap(begin_height);
   }
-  flags.assign(slots, 0);
-  forget_clearances();
-  // Each grain's records as the smaller id: a lookup is then a scan of a few.
-  std::vector<std::pair<std::uint32_t, std::uint32_t>> records_of(n);
+  // A pair's record is among the few of its smaller id.
   const ContactRecords& records = history.records();
-#pragma omp parallel for schedule(static) if (n > parallel_threshold())
-  for (std::size_t i = 0; i < n; ++i) {
-    const auto [first, last] = history.range_of(grains.id[i]);
-    records_of[i] = {static_cast<std::uint32_t>(first), static_cast<std::uint32_t>(last)};
-  }
   auto record_of = [&](std::size_t i, std::size_t j) -> const ContactRecord* {
     const std::size_t a = grains.id[i] < grains.id[j] ? i : j;
     const std::int64_t id_b = grains.id[a == i ? j : i];
-    for (std::uint32_t r = records_of[a].first; r < records_of[a].second; ++r)
+    const auto [first, last] = history.range_of(grains.id[a]);
+    for (std::size_t r = first; r < last; ++r)
       if (records[r].id_b == id_b) return &records[r];
     return nullptr;
   };
-#pragma omp parallel if (n > parallel_threshold())
-  {
-    std::vector<Candidate> found;
-#pragma omp for schedule(dynamic, 32)
-    for (std::size_t G = 0; G < group_count; ++G) {
-      for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
-        if (grains.frozen[i]) continue;
-        const std::size_t listed = candidates(i, found);
-        for (std::size_t k = 0; k < listed; ++k) {
-          const std::size_t s = slot(i, k);
-          const std::uint32_t j = found[k].second;
-          neighbour[s] = j;
-          const double mi = grains.mass[i], mj = grains.mass[j];
-          if (!one_kind) meff[s] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
-          const std::int64_t id_i = grains.id[i], id_j = grains.id[j];
-          const bool speaks = grains.frozen[j] || id_i < id_j;
-          flags[s] = (speaks ? kSpeaks : 0) | (grains.frozen[j] ? kPartnerFrozen : 0);
-          if (const ContactRecord* rec = record_of(i, j)) {
-            const double sign = id_i < id_j ? 1.0 : -1.0;  // the record is oriented from the smaller id
-            ux[s] = sign * rec->ux;
-            uy[s] = sign * rec->uy;
-            uz[s] = sign * rec->uz;
-            if (ux[s] != 0.0 || uy[s] != 0.0 || uz[s] != 0.0) flags[s] |= kHeld;
-            if (speaks) {  // every record is a contact in progress
-              flags[s] |= kEngaged;
-              if (track_begins) {
-                begin_step[s] = rec->begin_step;
-                begin_height[s] = rec->begin_height;
-              }
-            }
+#pragma omp parallel for schedule(dynamic, 32) if (n > parallel_threshold())
+  for (std::size_t G = 0; G < group_count; ++G) {
+    for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
+      for (std::size_t k = 0; k < count[i]; ++k) {
+        const std::size_t s = slot(i, k);
+        const std::uint32_t j = neighbour[s];
+        const ContactRecord* rec = record_of(i, j);
+        if (rec == nullptr) continue;
+        const double sign = grains.id[i] < grains.id[j] ? 1.0 : -1.0;  // the record is oriented from the smaller id
+        ux[s] = sign * rec->ux;
+        uy[s] = sign * rec->uy;
+        uz[s] = sign * rec->uz;
+        if (ux[s] != 0.0 || uy[s] != 0.0 || uz[s] != 0.0) flags[s] |= kHeld;
+        if (flags[s] & kSpeaks) {  // every record is a contact in progress
+          flags[s] |= kEngaged;
+          if (track_begins) {
+            begin_step[s] = rec->begin_step;
+            begin_height[s] = rec->begin_height;
           }
         }
       }

@@ -20,9 +20,6 @@ struct CellGrid {
   std::vector<std::uint32_t> grain_of_slot;  // grains, grouped by cell
 
   void build(const GrainStore& grains, const Box& box, double min_cell_size);
-  // After GrainStore::permute(order): the same cells, their grains by their
-  // new store indices (order within a cell is then not by index).
-  void renumber(const std::vector<std::size_t>& order);
   int cell_of(double x, double y, double z) const;
   // Distinct cells adjacent to (and including) cell (cx, cy, cz).
   int neighbour_cells(int cx, int cy, int cz, int out[27]) const;
@@ -132,11 +129,30 @@ class NeighbourList {
   double min_radius() const { return min_radius_; }
 
  private:
+  // The one neighbour search of a build: each grain's partners within
+  // reach + skin (store indices at the search, in cell order), in pieces of
+  // kSearchPiece grains.
+  struct Found {
+    static constexpr std::size_t kSearchPiece = 256;
+    std::vector<AlignedVector<std::uint32_t>> partners;  // per thread: the pieces it searched, one after another
+    std::vector<std::uint32_t> thread_of;                // per piece: whose partners hold it
+    std::vector<std::uint32_t> first;                    // per grain: where its partners start there
+    const std::uint32_t* of(std::size_t i) const {
+      return partners[thread_of[i / kSearchPiece]].data() + first[i];
+    }
+  };
+  // The slot arrays of the list before a build: dead once its history is in
+  // the build's table, and freed before the search so that the new list
+  // takes their memory.
+  void free_slots();
   // count (and, if asked, the neighbours in reach: touching, or in the
-  // cohesive well) per grain.
-  void count_neighbours(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
-                        std::vector<std::uint32_t>* in_reach);
-  void lay_out_and_fill(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
+  // cohesive well) per grain, and the partners found.
+  void search(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
+              std::vector<std::uint32_t>* in_reach, Found& found);
+  // old_of[i]: grain i's store index at the search (empty: the same);
+  // new_of: the inverse. Frees `found` once the partners are in.
+  void lay_out_and_fill(const GrainStore& grains, const Box& box, Found& found,
+                        const std::vector<std::size_t>& old_of, const std::vector<std::uint32_t>& new_of,
                         const ContactTable& history);
 
   // Grain i's slot k takes what its slot from[k] held, in every per-slot
@@ -147,6 +163,7 @@ class NeighbourList {
   bool holds(std::size_t s) const { return (flags[s] & kSpeaks) && (flags[s] & kEngaged); }
 
   std::int64_t builds_ = 0;
+  std::size_t slots_before_ = 0;  // padded slots of the list a build replaces (free_slots)
   bool reordered_ = false;  // since the build
   double uniform_radius_ = 0.0;
   double uniform_mass_ = 0.0;
