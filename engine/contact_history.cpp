@@ -1,6 +1,7 @@
 #include "engine/contact_history.hpp"
 
 #include <algorithm>
+#include <stdexcept>
 #include <tuple>
 
 #if defined(_OPENMP)
@@ -58,6 +59,7 @@ ContactTable::ContactTable(ContactRecords records) : records_(std::move(records)
 }
 
 std::pair<std::size_t, std::size_t> ContactTable::range_of(std::int64_t id_a) const {
+  if (!ordered_) throw std::logic_error("ContactTable::range_of: the table was made unordered");
   if (!start_.empty()) {
     if (id_a < first_id_ || id_a - first_id_ + 1 >= static_cast<std::int64_t>(start_.size())) return {0, 0};
     const auto b = static_cast<std::size_t>(id_a - first_id_);

@@ -29,6 +29,12 @@ class ContactTable {
   // Records must be unique per (id_a, id_b); puts them in order for lookup:
   // grouped by id_a, in buckets where the ids are dense, else sorted.
   explicit ContactTable(ContactRecords records = {});
+  // The records as they are, for a reader that goes through them all (a
+  // list build over grains with dense ids: NeighbourList::extract_history);
+  // range_of() then throws.
+  struct Unordered {};
+  ContactTable(ContactRecords records, Unordered) : records_(std::move(records)), ordered_(false) {}
+  bool ordered() const { return ordered_; }
   // The records [first, last) whose smaller id is id_a (they are adjacent),
   // for many lookups of one grain's contacts.
   std::pair<std::size_t, std::size_t> range_of(std::int64_t id_a) const;
@@ -36,6 +42,7 @@ class ContactTable {
 
  private:
   ContactRecords records_;
+  bool ordered_ = true;
   // Dense ids: the records of id_a = first_id_ + k are [start_[k], start_[k + 1]).
   std::int64_t first_id_ = 0;
   std::vector<std::uint32_t> start_;

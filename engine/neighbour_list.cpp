@@ -18,6 +18,14 @@ int clamp_index(double t, int n) {
 }
 constexpr int kMaxCells = 1 << 24;
 
+// Ids as files and scenes number grains (1 .. N, give or take): a build
+// finds grains by id through an index (NeighbourList::lay_out_and_fill).
+bool ids_dense(const GrainStore& grains) {
+  if (grains.size() == 0) return false;
+  const auto [lo, hi] = std::minmax_element(grains.id.begin(), grains.id.end());
+  return *hi - *lo + 1 <= 4 * static_cast<std::int64_t>(grains.size()) + 1024;
+}
+
 // Minimum image of a coordinate difference: one compare for the grains of
 // a build (wrapped into the box, |d| < length), Box::image otherwise.
 inline double near_image(double d, double length) {
@@ -322,38 +330,66 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
     std::vector<std::int64_t>().swap(begin_step);
     std::vector<double>().swap(begin_height);
   }
-  // A pair's record is among the few of its smaller id.
+  // Each record's two slots (one against a frozen grain) take its history.
   const ContactRecords& records = history.records();
-  auto record_of = [&](std::size_t i, std::size_t j) -> const ContactRecord* {
-    const std::size_t a = grains.id[i] < grains.id[j] ? i : j;
-    const std::int64_t id_b = grains.id[a == i ? j : i];
-    const auto [first, last] = history.range_of(grains.id[a]);
-    for (std::size_t r = first; r < last; ++r)
-      if (records[r].id_b == id_b) return &records[r];
-    return nullptr;
-  };
-#pragma omp parallel for schedule(dynamic, 32) if (n > parallel_threshold())
-  for (std::size_t G = 0; G < group_count; ++G) {
-    for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
-      for (std::size_t k = 0; k < count[i]; ++k) {
-        const std::size_t s = slot(i, k);
-        const std::uint32_t j = neighbour[s];
-        const ContactRecord* rec = record_of(i, j);
-        if (rec == nullptr) continue;
-        const double sign = grains.id[i] < grains.id[j] ? 1.0 : -1.0;  // the record is oriented from the smaller id
-        ux[s] = sign * rec->ux;
-        uy[s] = sign * rec->uy;
-        uz[s] = sign * rec->uz;
-        if (ux[s] != 0.0 || uy[s] != 0.0 || uz[s] != 0.0) flags[s] |= kHeld;
-        if (flags[s] & kSpeaks) {  // every record is a contact in progress
-          flags[s] |= kEngaged;
-          if (track_begins) {
-            begin_step[s] = rec->begin_step;
-            begin_height[s] = rec->begin_height;
-          }
-        }
+  auto put = [&](std::size_t s, const ContactRecord& rec, double sign) {  // sign: +1 on the smaller id's slot
+    ux[s] = sign * rec.ux;
+    uy[s] = sign * rec.uy;
+    uz[s] = sign * rec.uz;
+    if (ux[s] != 0.0 || uy[s] != 0.0 || uz[s] != 0.0) flags[s] |= kHeld;
+    if (flags[s] & kSpeaks) {  // every record is a contact in progress
+      flags[s] |= kEngaged;
+      if (track_begins) {
+        begin_step[s] = rec.begin_step;
+        begin_height[s] = rec.begin_height;
       }
     }
+  };
+  if (ids_dense(grains)) {
+    const auto [id_lo, id_hi] = std::minmax_element(grains.id.begin(), grains.id.end());
+    const std::int64_t id_span = *id_hi - *id_lo + 1;
+    // Ids as files number them: from the records, through an index of the
+    // grains by id. Each slot is written by the one record of its pair.
+    constexpr std::uint32_t kNone = ~std::uint32_t{0};
+    std::vector<std::uint32_t> index_of(static_cast<std::size_t>(id_span), kNone);
+    for (std::size_t i = 0; i < n; ++i) index_of[static_cast<std::size_t>(grains.id[i] - *id_lo)] = static_cast<std::uint32_t>(i);
+    auto grain = [&](std::int64_t id) {
+      return id < *id_lo || id > *id_hi ? kNone : index_of[static_cast<std::size_t>(id - *id_lo)];
+    };
+    auto slot_of = [&](std::uint32_t i, std::uint32_t j) {  // grain i's slot of partner j, if listed
+      for (std::size_t k = 0; k < count[i]; ++k)
+        if (neighbour[slot(i, k)] == j) return slot(i, k);
+      return ~std::size_t{0};
+    };
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+    for (std::size_t r = 0; r < records.size(); ++r) {
+      const ContactRecord& rec = records[r];
+      const std::uint32_t a = grain(rec.id_a), b = grain(rec.id_b);
+      if (a == kNone || b == kNone) continue;
+      if (const std::size_t s = slot_of(a, b); s != ~std::size_t{0}) put(s, rec, 1.0);
+      if (const std::size_t s = slot_of(b, a); s != ~std::size_t{0}) put(s, rec, -1.0);
+    }
+  } else {
+    // Otherwise slot by slot: a pair's record is among the few of its smaller id.
+    const ContactTable ordered = history.ordered() ? ContactTable{} : ContactTable(history.records());
+    const ContactTable& table = history.ordered() ? history : ordered;
+    const ContactRecords& sorted = table.records();
+    auto record_of = [&](std::size_t i, std::size_t j) -> const ContactRecord* {
+      const std::size_t a = grains.id[i] < grains.id[j] ? i : j;
+      const std::int64_t id_b = grains.id[a == i ? j : i];
+      const auto [first, last] = table.range_of(grains.id[a]);
+      for (std::size_t r = first; r < last; ++r)
+        if (sorted[r].id_b == id_b) return &sorted[r];
+      return nullptr;
+    };
+#pragma omp parallel for schedule(dynamic, 32) if (n > parallel_threshold())
+    for (std::size_t G = 0; G < group_count; ++G)
+      for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i)
+        for (std::size_t k = 0; k < count[i]; ++k) {
+          const std::size_t s = slot(i, k);
+          const std::uint32_t j = neighbour[s];
+          if (const ContactRecord* rec = record_of(i, j)) put(s, *rec, grains.id[i] < grains.id[j] ? 1.0 : -1.0);
+        }
   }
   ++builds_;
   reordered_ = false;
@@ -393,6 +429,9 @@ ContactRecords NeighbourList::held_records(const GrainStore& grains) const {
 }
 
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
+  // The build goes through the records one by one where the ids are dense
+  // (lay_out_and_fill): no order needed.
+  if (ids_dense(grains)) return ContactTable(held_records(grains), ContactTable::Unordered{});
   return ContactTable(held_records(grains));
 }
 

@@ -9,6 +9,7 @@
 #include <utility>
 
 #include "engine/neighbour_list.hpp"
+#include "sim_fixtures.hpp"
 
 using namespace plugflow;
 
@@ -198,4 +199,30 @@ TEST_CASE("lane balance: a permutation within windows, most touching neighbours 
   CHECK(after < 0.9 * before);
   // The list is the list of the permuted store.
   CHECK(listed(g, list) == brute_force(g, box, reach + skin));
+}
+
+TEST_CASE("list builds: grains numbered far apart run bitwise as grains numbered 1 .. N (the two history paths)") {
+  // The build takes the history through an index of the grains by id where
+  // the ids are dense, and by sorted lookups where they are not; the ids'
+  // order is the same, so the runs must be too, rebuild after rebuild.
+  Simulation dense = plugflow::testing::falling_pile(400);
+  Simulation sparse = dense;
+  for (std::int64_t& id : sparse.grains.id) id = 7 + 1000003 * id;
+  dense.setup();
+  sparse.setup();
+  while (dense.time() < 3.0) {
+    dense.advance();
+    sparse.advance();
+  }
+  REQUIRE(dense.list.builds() >= 3);
+  REQUIRE(dense.list.held_count() > 50);  // the pile has landed: contacts carried through the builds
+  CHECK(sparse.list.builds() == dense.list.builds());
+  CHECK(sparse.grains.x == dense.grains.x);
+  CHECK(sparse.grains.vz == dense.grains.vz);
+  CHECK(sparse.grains.wx == dense.grains.wx);
+  CHECK(sparse.list.ux == dense.list.ux);
+  CHECK(sparse.list.flags == dense.list.flags);
+  CHECK(sparse.list.extract_history(sparse.grains).ordered());  // sparse ids: sorted for lookups
+  CHECK(!dense.list.extract_history(dense.grains).ordered());             // dense ids: as they come
+  CHECK_THROWS_AS(dense.list.extract_history(dense.grains).range_of(1), std::logic_error);
 }
