@@ -55,10 +55,15 @@ SceneEstimates estimate(const Scene& s, std::int64_t imported_grains, int thread
   // and position buffers + the dump-time virial (when dumping) + cell list +
   // the list's mean flow at each grain (FlowReference: V and A as floats) +
   // at a rebuild or checkpoint, the contact table (56 B per contact, about
-  // 2 contacts per grain in a dense packing).
+  // 2 contacts per grain in a dense packing). `plugflow run` prints what it
+  // held at its end (MemoryCensus).
   e.bytes_per_grain = store_bytes_per_grain() + neighbours * slot_bytes + 4 + 9 * 8 +
                       (s.dump_every > 0 ? 9 * 8 : 0) + 8 + 6 * sizeof(float) + 2.0 * 56;
-  e.memory_bytes = e.bytes_per_grain * static_cast<double>(e.grains);
+  // Plus what any run holds: code and libraries (HDF5 and the libraries it
+  // loads), malloc's and OpenMP's own, partly used huge pages: about 20
+  // MiB (the memory census at the end of a run, bench/README.md "Memory").
+  constexpr double kFixedBytes = 20.0 * 1048576.0;
+  e.memory_bytes = e.bytes_per_grain * static_cast<double>(e.grains) + kFixedBytes;
   e.grain_steps = static_cast<double>(e.grains) * static_cast<double>(e.settle_steps + s.steps);
   e.rate_per_thread = s.contact.has_cohesion() ? kCohesiveGrainStepsPerSecondPerThread : kGrainStepsPerSecondPerThread;
   e.seconds_estimate = e.grain_steps / (e.rate_per_thread * e.threads);
