@@ -10,6 +10,7 @@
 #include <type_traits>
 
 namespace plugflow {
+using V = simd8::V;
 
 namespace {
 int clamp_index(double t, int n) {
@@ -43,30 +44,12 @@ inline double squared_distance(double xi, double yi, double zi, double xj, doubl
   return dx * dx + dy * dy + dz * dz;
 }
 
-// Calls f(j, r_ij^2, near) for every grain j of the 27 cells around grain
-// i's (j != i; periodic in x and y), near: closer than R_i + R_j + extra.
-// Every candidate is passed, so that callers count and collect without a
-// branch on the distance (one in five is near: a branch would mispredict);
-// with 3 or more cells across, the 3 cells of each x-row are one slot range.
+// Calls visit(s0, s1) for the slot ranges of the 27 cells around the cell
+// of (x, y, z) (periodic in x and y); with 3 or more cells across, the 3
+// cells of each x-row are one range.
 template <class F>
-void for_each_near(const CellGrid& grid, const GrainStore& grains, const Box& box, std::size_t i, double extra,
-                   F&& f) {
-  const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i], ri = grains.radius[i] + extra;
-  const double lx = box.lx, ly = box.ly;
-  const double* __restrict px = grains.x.data();
-  const double* __restrict py = grains.y.data();
-  const double* __restrict pz = grains.z.data();
-  const double* __restrict pr = grains.radius.data();
-  const std::uint32_t* __restrict slot_grain = grid.grain_of_slot.data();
-  auto visit = [&](std::uint32_t s0, std::uint32_t s1) {
-    for (std::uint32_t s = s0; s < s1; ++s) {
-      const std::uint32_t j = slot_grain[s];
-      const double range = ri + pr[j];
-      const double rsq = squared_distance(xi, yi, zi, px[j], py[j], pz[j], lx, ly);
-      f(j, rsq, (rsq < range * range) & (j != i));
-    }
-  };
-  const int c = grid.cell_of(xi, yi, zi);
+void for_each_range_near(const CellGrid& grid, double x, double y, double z, F&& visit) {
+  const int c = grid.cell_of(x, y, z);
   const int nx = grid.nx, ny = grid.ny, cx = c % nx, cy = (c / nx) % ny, cz = c / (nx * ny);
   const std::uint32_t* start = grid.cell_start.data();
   if (nx < 3 || ny < 3) {  // the periodic wrap can visit a cell twice: distinct cells one by one
@@ -75,9 +58,9 @@ void for_each_near(const CellGrid& grid, const GrainStore& grains, const Box& bo
     for (int k = 0; k < ncells; ++k) visit(start[cells[k]], start[cells[k] + 1]);
     return;
   }
-  for (int z = std::max(cz - 1, 0); z <= std::min(cz + 1, grid.nz - 1); ++z) {
+  for (int zc = std::max(cz - 1, 0); zc <= std::min(cz + 1, grid.nz - 1); ++zc) {
     for (int dy = -1; dy <= 1; ++dy) {
-      const int row = (z * ny + (cy + dy + ny) % ny) * nx;
+      const int row = (zc * ny + (cy + dy + ny) % ny) * nx;
       if (cx == 0) {
         visit(start[row], start[row + 2]);
         visit(start[row + nx - 1], start[row + nx]);
@@ -123,6 +106,14 @@ void CellGrid::build(const GrainStore& grains, const Box& box, double min_cell_s
   grain_of_slot.resize(n);
   std::vector<std::uint32_t> fill(cell_start.begin(), cell_start.end() - 1);
   for (std::size_t i = 0; i < n; ++i) grain_of_slot[fill[cell_of_grain[i]]++] = static_cast<std::uint32_t>(i);
+  for (AlignedVector<double>* v : {&slot_x, &slot_y, &slot_z, &slot_r}) v->assign(n + simd8::kLanes, 0.0);
+  for (std::size_t s = 0; s < n; ++s) {
+    const std::uint32_t i = grain_of_slot[s];
+    slot_x[s] = grains.x[i];
+    slot_y[s] = grains.y[i];
+    slot_z[s] = grains.z[i];
+    slot_r[s] = grains.radius[i];
+  }
 }
 
 int CellGrid::cell_of(double x, double y, double z) const {
@@ -237,12 +228,48 @@ void NeighbourList::search(const GrainStore& grains, const Box& box, const CellG
         found.first[i] = static_cast<std::uint32_t>(partners.size());
         if (grains.frozen[i]) continue;
         std::uint32_t interacting = 0, near_ones = 0;
-        for_each_near(grid, grains, box, i, reach + skin, [&](std::uint32_t j, double rsq, bool near) {
-          if (near_ones == seen.size()) seen.resize(2 * seen.size());  // (a branch never taken: 256 is many)
-          seen[near_ones] = j;  // kept only if near: no branch on it (one in five is)
-          near_ones += near ? 1 : 0;
-          const double interact = grains.radius[i] + grains.radius[j] + reach;
-          interacting += near & (rsq < interact * interact) ? 1 : 0;
+        const double xi = grains.x[i], yi = grains.y[i], zi = grains.z[i], radius_i = grains.radius[i];
+        // Partner j is near within R_i + R_j + reach + skin, interacting
+        // within R_i + R_j + reach; eight candidates at a time.
+        const V vxi = simd8::broadcast(xi), vyi = simd8::broadcast(yi), vzi = simd8::broadcast(zi);
+        const V listed_reach = simd8::broadcast(radius_i + reach + skin), reach_i = simd8::broadcast(radius_i + reach);
+        const V lx = simd8::broadcast(box.lx), half_x = simd8::broadcast(0.5 * box.lx),
+                neg_half_x = simd8::broadcast(-0.5 * box.lx), far_x = simd8::broadcast(1.5 * box.lx);
+        const V ly = simd8::broadcast(box.ly), half_y = simd8::broadcast(0.5 * box.ly),
+                neg_half_y = simd8::broadcast(-0.5 * box.ly), far_y = simd8::broadcast(1.5 * box.ly);
+        auto keep = [&](std::uint32_t j, bool interacts) {
+          if (j == i) return;
+          if (near_ones == seen.size()) seen.resize(2 * seen.size());
+          seen[near_ones++] = j;
+          interacting += interacts ? 1 : 0;
+        };
+        for_each_range_near(grid, xi, yi, zi, [&](std::uint32_t s0, std::uint32_t s1) {
+          for (std::uint32_t s = s0; s < s1; s += simd8::kLanes) {
+            const unsigned valid = s1 - s >= simd8::kLanes ? 0xffu : (1u << (s1 - s)) - 1u;
+            const V rj = simd8::load(grid.slot_r.data() + s);
+            const V ex = vxi - simd8::load(grid.slot_x.data() + s), ey = vyi - simd8::load(grid.slot_y.data() + s);
+            const V dz = vzi - simd8::load(grid.slot_z.data() + s);
+            if (simd8::bits((simd8::abs(ex) >= far_x) | (simd8::abs(ey) >= far_y)) & valid) {
+              // A grain not wrapped into the box (far from it): one at a time.
+              for (std::uint32_t t = s; t < std::min(s1, s + static_cast<std::uint32_t>(simd8::kLanes)); ++t) {
+                const std::uint32_t j = grid.grain_of_slot[t];
+                const double rsq = squared_distance(xi, yi, zi, grains.x[j], grains.y[j], grains.z[j], box.lx, box.ly);
+                const double range = radius_i + reach + skin + grains.radius[j], interact = radius_i + reach + grains.radius[j];
+                if (rsq < range * range) keep(j, rsq < interact * interact);
+              }
+              continue;
+            }
+            const V dx = Box::image_near(ex, lx, half_x, neg_half_x), dy = Box::image_near(ey, ly, half_y, neg_half_y);
+            const V rsq = dx * dx + dy * dy + dz * dz;
+            const V range = listed_reach + rj, interact = reach_i + rj;
+            unsigned near = simd8::bits(rsq < range * range) & valid;
+            const unsigned interacts = simd8::bits(rsq < interact * interact);
+            while (near != 0) {  // one or two of eight
+              const int l = __builtin_ctz(near);
+              near &= near - 1;
+              keep(grid.grain_of_slot[s + l], (interacts >> l) & 1u);
+            }
+          }
         });
         partners.insert(partners.end(), seen.begin(), seen.begin() + near_ones);
         count[i] = near_ones;

@@ -18,6 +18,9 @@ struct CellGrid {
   double size_x = 1, size_y = 1, size_z = 1, z_min = 0;
   std::vector<std::uint32_t> cell_start;    // CSR over cells, size nx*ny*nz + 1
   std::vector<std::uint32_t> grain_of_slot;  // grains, grouped by cell
+  // Their positions and radii in slot order, and 8 more (zeros) at the end:
+  // a search reads a row of cells as whole vectors (NeighbourList::search).
+  AlignedVector<double> slot_x, slot_y, slot_z, slot_r;
 
   void build(const GrainStore& grains, const Box& box, double min_cell_size);
   int cell_of(double x, double y, double z) const;
