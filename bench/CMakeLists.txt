@@ -15,7 +15,7 @@ if(PLUGFLOW_AB_DIR)
   add_executable(kernel_ab kernel_ab.cpp ${ab_kernel})
   target_link_libraries(kernel_ab PRIVATE plugflow_io)
   set_source_files_properties(${ab_kernel} PROPERTIES
-    COMPILE_DEFINITIONS "compute_forces=compute_forces_b;release_force_buffers=release_force_buffers_b;simd8=simd8_b")
+    COMPILE_DEFINITIONS "compute_forces=compute_forces_b;release_force_buffers=release_force_buffers_b;force_buffer_bytes=force_buffer_bytes_b;simd8=simd8_b")
   # B's kernel against B's own headers: only if the types both kernels share
   # (GrainStore, NeighbourList, ForceRequest, EnergyTally) and their inline
   # members are the same in both trees; otherwise the linker keeps one copy
