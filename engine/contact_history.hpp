@@ -5,7 +5,6 @@
 // streaming); between builds and in checkpoints it lives in this table.
 #include <cstdint>
 #include <utility>
-#include <vector>
 
 #include "engine/aligned_vector.hpp"
 
@@ -26,8 +25,7 @@ using ContactRecords = AlignedVector<ContactRecord>;
 
 class ContactTable {
  public:
-  // Records must be unique per (id_a, id_b); puts them in order for lookup:
-  // grouped by id_a, in buckets where the ids are dense, else sorted.
+  // Records must be unique per (id_a, id_b); sorts them for lookup.
   explicit ContactTable(ContactRecords records = {});
   // The records as they are, for a reader that goes through them all (a
   // list build over grains with dense ids: NeighbourList::extract_history);
@@ -43,9 +41,6 @@ class ContactTable {
  private:
   ContactRecords records_;
   bool ordered_ = true;
-  // Dense ids: the records of id_a = first_id_ + k are [start_[k], start_[k + 1]).
-  std::int64_t first_id_ = 0;
-  std::vector<std::uint32_t> start_;
 };
 
 }  // namespace plugflow

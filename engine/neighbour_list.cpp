@@ -19,12 +19,17 @@ int clamp_index(double t, int n) {
 }
 constexpr int kMaxCells = 1 << 24;
 
-// Ids as files and scenes number grains (1 .. N, give or take): a build
-// finds grains by id through an index (NeighbourList::lay_out_and_fill).
-bool ids_dense(const GrainStore& grains) {
-  if (grains.size() == 0) return false;
+// The grains' smallest and largest id; dense: as files and scenes number
+// grains (1 .. N, give or take), so that a build finds grains by id
+// through an index (NeighbourList::lay_out_and_fill).
+struct IdRange {
+  std::int64_t lo = 0, hi = -1;
+  bool dense = false;
+};
+IdRange id_range(const GrainStore& grains) {
+  if (grains.size() == 0) return {};
   const auto [lo, hi] = std::minmax_element(grains.id.begin(), grains.id.end());
-  return *hi - *lo + 1 <= 4 * static_cast<std::int64_t>(grains.size()) + 1024;
+  return {*lo, *hi, *hi - *lo + 1 <= 4 * static_cast<std::int64_t>(grains.size()) + 1024};
 }
 
 // Minimum image of a coordinate difference: one compare for the grains of
@@ -372,16 +377,14 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
       }
     }
   };
-  if (ids_dense(grains)) {
-    const auto [id_lo, id_hi] = std::minmax_element(grains.id.begin(), grains.id.end());
-    const std::int64_t id_span = *id_hi - *id_lo + 1;
+  if (const IdRange ids = id_range(grains); ids.dense) {
     // Ids as files number them: from the records, through an index of the
     // grains by id. Each slot is written by the one record of its pair.
     constexpr std::uint32_t kNone = ~std::uint32_t{0};
-    std::vector<std::uint32_t> index_of(static_cast<std::size_t>(id_span), kNone);
-    for (std::size_t i = 0; i < n; ++i) index_of[static_cast<std::size_t>(grains.id[i] - *id_lo)] = static_cast<std::uint32_t>(i);
+    std::vector<std::uint32_t> index_of(static_cast<std::size_t>(ids.hi - ids.lo + 1), kNone);
+    for (std::size_t i = 0; i < n; ++i) index_of[static_cast<std::size_t>(grains.id[i] - ids.lo)] = static_cast<std::uint32_t>(i);
     auto grain = [&](std::int64_t id) {
-      return id < *id_lo || id > *id_hi ? kNone : index_of[static_cast<std::size_t>(id - *id_lo)];
+      return id < ids.lo || id > ids.hi ? kNone : index_of[static_cast<std::size_t>(id - ids.lo)];
     };
     auto slot_of = [&](std::uint32_t i, std::uint32_t j) {  // grain i's slot of partner j, if listed
       for (std::size_t k = 0; k < count[i]; ++k)
@@ -458,7 +461,7 @@ ContactRecords NeighbourList::held_records(const GrainStore& grains) const {
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
   // The build goes through the records one by one where the ids are dense
   // (lay_out_and_fill): no order needed.
-  if (ids_dense(grains)) return ContactTable(held_records(grains), ContactTable::Unordered{});
+  if (id_range(grains).dense) return ContactTable(held_records(grains), ContactTable::Unordered{});
   return ContactTable(held_records(grains));
 }
 

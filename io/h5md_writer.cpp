@@ -174,13 +174,6 @@ struct H5mdWriter::Impl {
     commit_observables();
   }
 
-  // Element e has a row for this frame (its first write_row_part).
-  void extend(Series& s) {
-    std::vector<hsize_t> dims{frames + 1};
-    dims.insert(dims.end(), s.shape.begin(), s.shape.end());
-    checked(H5Dset_extent(s.value.get(), dims.data()), path, "cannot extend " + s.name + "/value");
-  }
-
   void write_element(ElementIndex e, hid_t type, const void* data) {
     Series& s = elements[e];
     write_rows(s.value.get(), s.shape, frames, 1, type, data, path, s.name + "/value");
@@ -203,11 +196,10 @@ struct H5mdWriter::Impl {
     // The store's arrays, three to a row of (n, 3), go through a buffer
     // of kPieceGrains grains at a time (24 B per grain for the whole frame
     // at once, kept between frames: 3 MB at 125000 grains).
-    write_element(kId, H5T_NATIVE_INT64, g.id.data());  // extends each element to this frame
     // a, b, c: the three columns, as functions of the grain.
     const auto interleave = [&](ElementIndex e, auto a, auto b, auto c, auto& buffer, hid_t type) {
       Series& s = elements[e];
-      extend(s);
+      set_rows(s.value.get(), s.shape, frames + 1, path, s.name + "/value");  // a row for this frame
       for (std::size_t first = 0; first < n; first += kPieceGrains) {
         const std::size_t count = std::min(kPieceGrains, n - first);
         buffer.resize(3 * count);
@@ -224,6 +216,7 @@ struct H5mdWriter::Impl {
     interleave(kPosition, column(g.x), column(g.y), column(g.z), f64, H5T_NATIVE_DOUBLE);
     interleave(kVelocity, column(g.vx), column(g.vy), column(g.vz), f64, H5T_NATIVE_DOUBLE);
     interleave(kOmega, column(g.wx), column(g.wy), column(g.wz), f64, H5T_NATIVE_DOUBLE);
+    write_element(kId, H5T_NATIVE_INT64, g.id.data());
     interleave(kImage, column(g.image_x), column(g.image_y), zero, i32, H5T_NATIVE_INT32);
     write_element(kVirial, H5T_NATIVE_DOUBLE, virial.data());
     write_element(kFrozen, H5T_NATIVE_UINT8, g.frozen.data());

@@ -198,7 +198,7 @@ void set_rows(hid_t ds, const std::vector<hsize_t>& shape, hsize_t rows, const s
               const std::string& what) {
   std::vector<hsize_t> dims{rows};
   dims.insert(dims.end(), shape.begin(), shape.end());
-  checked(H5Dset_extent(ds, dims.data()), path, "cannot cut " + what);
+  checked(H5Dset_extent(ds, dims.data()), path, "cannot resize " + what);
 }
 
 // Lets H5Fopen take a dump whose writer was killed, as `h5clear -s -m` does

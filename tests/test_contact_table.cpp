@@ -1,5 +1,5 @@
 // The contact table (engine/contact_history.hpp) finds every record of a
-// grain, whether the ids are dense (buckets) or far apart (sorted).
+// grain, whether the ids are dense or far apart.
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -63,12 +63,12 @@ void check_every_lookup(std::int64_t first, std::int64_t spacing, int grains) {
 }
 }  // namespace
 
-TEST_CASE("contact table: dense ids (buckets) give every record of each grain, and none of others") {
+TEST_CASE("contact table: dense ids give every record of each grain, and none of others") {
   check_every_lookup(1, 1, 500);
   check_every_lookup(-40, 2, 300);  // gaps and negative ids, still dense
 }
 
-TEST_CASE("contact table: ids far apart (sorted) give every record of each grain, and none of others") {
+TEST_CASE("contact table: ids far apart give every record of each grain, and none of others") {
   check_every_lookup(5, 1000003, 400);
 }
 
