@@ -36,6 +36,19 @@ struct ContactRow {
   std::size_t k;                             // the row (slot depth) in its group
 };
 
+// Which store the kernel's grain records (ForceScratch::pos4, ...) hold:
+// the arrays they were written beside, and their length.
+struct RecordStamp {
+  std::array<const double*, 9> arrays{};
+  std::size_t n = 0;
+  bool valid = false;
+  static std::array<const double*, 9> of(const GrainStore& g) {
+    return {g.x.data(), g.y.data(), g.z.data(), g.vx.data(), g.vy.data(), g.vz.data(),
+            g.wx.data(), g.wy.data(), g.wz.data()};
+  }
+  bool matches(const GrainStore& g) const { return valid && n == g.size() && arrays == of(g); }
+};
+
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
   std::vector<std::vector<ContactRow>> rows;  // per team thread: a group's rows for the full path
@@ -43,10 +56,21 @@ struct ForceScratch {
   std::vector<std::vector<ContactEnd>> ended;  // per block
   AlignedVector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
   AlignedVector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
+  // The partners' positions, velocities and angular velocities as records
+  // of 4 doubles per grain (simd8::gather3: loads and a transpose instead of
+  // 9 gathers). The fused step writes the next step's into next_*, swapped
+  // in at the end; any other call packs them from the store first, unless
+  // they are the store's (`records`: nothing but the kernel's fused drift
+  // has moved the grains since, ForceRequest::moved >= 0).
+  AlignedVector<double> pos4, vel4, rot4, next_pos4, next_vel4, next_rot4;
+  RecordStamp records;
   WorkSplit split;                             // the threads' shares of the blocks
   ShareClaims claims;                          // and who takes which block of them
   std::array<AlignedVector<double>*, 6> velocity_buffers() { return {&vx, &vy, &vz, &wx, &wy, &wz}; }
   std::array<AlignedVector<double>*, 3> position_buffers() { return {&x, &y, &z}; }
+  std::array<AlignedVector<double>*, 6> record_buffers() {
+    return {&pos4, &vel4, &rot4, &next_pos4, &next_vel4, &next_rot4};
+  }
 };
 
 // One per calling thread (the OpenMP team works inside one call).
@@ -80,7 +104,7 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // grain, nearest first (NeighbourList), in four passes over the slot rows
 // (row k: the k-th slot of each of the 8 grains):
 //  1. every row: the geometry, from its own grain i to the partner j
-//     (gathers of the 8 partners' positions). Rows where no lane touches,
+//     (the 8 partners' position records, ForceScratch::pos4). Rows where no lane touches,
 //     none is in the cohesive reach and none holds history stop here; the
 //     others keep dx, dy, dz, r^2 in a per-thread L1 buffer (ContactRow).
 //     Rows that held history are kept without those tests (a branch on
@@ -156,6 +180,10 @@ class Kernel {
       for (AlignedVector<double>* v : scratch_.velocity_buffers()) v->resize(n);
     if constexpr (kFused)
       for (AlignedVector<double>* v : scratch_.position_buffers()) v->resize(n);
+    const bool records_current = req_.moved >= 0.0 && scratch_.records.matches(g_);
+    for (AlignedVector<double>* v : {&scratch_.pos4, &scratch_.vel4, &scratch_.rot4}) v->resize(4 * n);
+    if constexpr (kFused)
+      for (AlignedVector<double>* v : {&scratch_.next_pos4, &scratch_.next_vel4, &scratch_.next_rot4}) v->resize(4 * n);
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
@@ -171,6 +199,10 @@ class Kernel {
           scratch_.rows.resize(omp_get_num_threads());
         for (std::vector<ContactRow>& r : scratch_.rows)
           if (r.size() < deepest) r.resize(deepest);
+      }
+      if (!records_current) {  // every thread reads every other's: a barrier at the end
+#pragma omp for schedule(static)
+        for (std::size_t G = 0; G < groups; ++G) pack_records(G);
       }
       const int me = omp_get_thread_num();
       ContactRow* rows = scratch_.rows[me].data();
@@ -193,6 +225,12 @@ class Kernel {
         for (std::size_t b; (b = scratch_.claims.take_back((me + other) % team)) != ShareClaims::kNone;) run_block(b);
     }
     scratch_.split.update();
+    scratch_.records.valid = false;
+    if constexpr (kFused) {
+      std::swap(scratch_.pos4, scratch_.next_pos4);
+      std::swap(scratch_.vel4, scratch_.next_vel4);
+      std::swap(scratch_.rot4, scratch_.next_rot4);
+    }
     if constexpr (kFused) {
       std::swap(g_.x, scratch_.x);
       std::swap(g_.y, scratch_.y);
@@ -205,6 +243,11 @@ class Kernel {
       std::swap(g_.wx, scratch_.wx);
       std::swap(g_.wy, scratch_.wy);
       std::swap(g_.wz, scratch_.wz);
+    }
+    if constexpr (kFused) {  // the records now hold the store's next state
+      scratch_.records.arrays = RecordStamp::of(g_);
+      scratch_.records.n = n;
+      scratch_.records.valid = true;
     }
     EnergyTally total;
     for (const EnergyTally& p : scratch_.partial) total.add(p);
@@ -249,6 +292,29 @@ class Kernel {
         : inv_m(1.0 / mass), inv_i(1.0 / moment_of_inertia(mass, radius)), kick_m(half_kick_per_force(dt, mass)),
           kick_i(half_kick_per_torque(dt, mass, radius)) {}
   };
+
+  // Grains i0 .. i0 + valid - 1 as records (a, b, c, 0) at `records`.
+  static void put_records(double* records, std::size_t i0, std::size_t valid, V a, V b, V c) {
+    if (valid == simd8::kLanes) return simd8::put3(records + 4 * i0, a, b, c);
+    for (std::size_t l = 0; l < valid; ++l) {
+      double* r = records + 4 * (i0 + l);
+      r[0] = a[l];
+      r[1] = b[l];
+      r[2] = c[l];
+      r[3] = 0.0;
+    }
+  }
+  // Group G's records from the store.
+  void pack_records(std::size_t G) {
+    const GrainStore& g = g_;
+    const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
+    put_records(scratch_.pos4.data(), i0, valid, lanes(g.x.data(), i0, valid, 0.0), lanes(g.y.data(), i0, valid, 0.0),
+                lanes(g.z.data(), i0, valid, 0.0));
+    put_records(scratch_.vel4.data(), i0, valid, lanes(g.vx.data(), i0, valid, 0.0),
+                lanes(g.vy.data(), i0, valid, 0.0), lanes(g.vz.data(), i0, valid, 0.0));
+    put_records(scratch_.rot4.data(), i0, valid, lanes(g.wx.data(), i0, valid, 0.0),
+                lanes(g.wy.data(), i0, valid, 0.0), lanes(g.wz.data(), i0, valid, 0.0));
+  }
 
   static void put3(AlignedVector<double>& x, AlignedVector<double>& y, AlignedVector<double>& z, std::size_t i0,
                    std::size_t valid, V a, V b, V c) {
@@ -369,6 +435,9 @@ class Kernel {
     const double* __restrict pwy = g.wy.data();
     const double* __restrict pwz = g.wz.data();
     const double* __restrict prad = g.radius.data();
+    const double* __restrict pos4 = scratch_.pos4.data();
+    const double* __restrict vel4 = scratch_.vel4.data();
+    const double* __restrict rot4 = scratch_.rot4.data();
     const std::uint32_t* __restrict pj = list.neighbour.data();
     const double* __restrict pmeff = list.meff.data();
     double* __restrict hux = list.ux.data();
@@ -404,9 +473,11 @@ class Kernel {
       }
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
-      const V dx = along_x.nearest(xi - simd8::gather(px, j));
-      const V dy = along_y.nearest(yi - simd8::gather(py, j));
-      const V dz = zi - simd8::gather(pz, j);
+      V xj, yj, zj;
+      simd8::gather3(pos4, j, xj, yj, zj);
+      const V dx = along_x.nearest(xi - xj);
+      const V dy = along_y.nearest(yi - yj);
+      const V dz = zi - zj;
       const V rsq = dx * dx + dy * dy + dz * dz;
       rows[full].dx = dx;
       rows[full].dy = dy;
@@ -476,12 +547,14 @@ class Kernel {
       }
       const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
                               : simd8::load(pmeff + s0);
-      const V vx = vxi - simd8::gather(pvx, j), vy = vyi - simd8::gather(pvy, j), vz = vzi - simd8::gather(pvz, j);
+      V vxj, vyj, vzj, wxj, wyj, wzj;
+      simd8::gather3(vel4, j, vxj, vyj, vzj);
+      simd8::gather3(rot4, j, wxj, wyj, wzj);
+      const V vx = vxi - vxj, vy = vyi - vyj, vz = vzi - vzj;
       const V vn = vx * nx + vy * ny + vz * nz;
       const V f_spring = touching ? normal.spring(overlap) : V{};
       const V f_damp = touching ? normal.damping(meff, vn) : V{};
       // R_i w_i + R_j w_j, symmetric in i and j bit for bit.
-      const V wxj = simd8::gather(pwx, j), wyj = simd8::gather(pwy, j), wzj = simd8::gather(pwz, j);
       V sx, sy, sz;
       if constexpr (kUniform) {
         sx = ri * (wxi + wxj);
@@ -632,6 +705,9 @@ class Kernel {
         const V x1 = live ? fma(step, nvx, xi) : xi, y1 = live ? fma(step, nvy, yi) : yi,
                 z1 = live ? fma(step, nvz, zi) : zi;
         put3(scratch_.x, scratch_.y, scratch_.z, i0, valid, x1, y1, z1);
+        put_records(scratch_.next_pos4.data(), i0, valid, x1, y1, z1);
+        put_records(scratch_.next_vel4.data(), i0, valid, nvx, nvy, nvz);
+        put_records(scratch_.next_rot4.data(), i0, valid, nwx, nwy, nwz);
         const V dx = x1 - lanes(g.x_built.data(), i0, valid, 0.0), dy = y1 - lanes(g.y_built.data(), i0, valid, 0.0),
                 dz = z1 - lanes(g.z_built.data(), i0, valid, 0.0);
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
@@ -742,6 +818,8 @@ void release_force_buffers() {
   ForceScratch& s = force_scratch();
   for (AlignedVector<double>* v : s.velocity_buffers()) AlignedVector<double>().swap(*v);
   for (AlignedVector<double>* v : s.position_buffers()) AlignedVector<double>().swap(*v);
+  for (AlignedVector<double>* v : s.record_buffers()) AlignedVector<double>().swap(*v);
+  s.records.valid = false;
   huge_pages::return_memory();  // else the freed buffers stay resident in huge pages partly in use
 }
 
@@ -750,6 +828,7 @@ std::size_t force_buffer_bytes() {
   std::size_t bytes = 0;
   for (AlignedVector<double>* v : s.velocity_buffers()) bytes += v->capacity() * sizeof(double);
   for (AlignedVector<double>* v : s.position_buffers()) bytes += v->capacity() * sizeof(double);
+  for (AlignedVector<double>* v : s.record_buffers()) bytes += v->capacity() * sizeof(double);
   for (const std::vector<ContactRow>& r : s.rows) bytes += r.capacity() * sizeof(ContactRow);
   return bytes;
 }

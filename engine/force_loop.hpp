@@ -50,10 +50,11 @@ struct ForceRequest {
   // How far any grain may have moved (the longest distance) since the
   // previous evaluation on this list, other than by that evaluation's own
   // drift (drift_next), which the kernel counts itself: 0 right after such
-  // an evaluation (Simulation::advance); negative: unknown, every slot row
-  // is looked at (NeighbourList::clear_until). Rows that are skipped hold
-  // no contact and none can begin in them, so the result is the same
-  // either way.
+  // an evaluation (Simulation::advance), when nothing else has changed the
+  // positions or velocities either; negative: unknown, every slot row is
+  // looked at (NeighbourList::clear_until) and the kernel's grain records
+  // are packed from the store again. Rows that are skipped hold no contact
+  // and none can begin in them, so the result is the same either way.
   double moved = -1.0;
 };
 

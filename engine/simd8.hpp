@@ -8,6 +8,7 @@
 // way; the square roots do not (an estimate and Newton steps against an
 // exact 1 / sqrt: see rsqrt()), so a portable build differs in the last bits.
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <cstring>
 
@@ -92,6 +93,64 @@ inline V gather(const double* base, I index) {
   V v;
   for (int l = 0; l < kLanes; ++l) v[l] = base[index[l]];
   return v;
+#endif
+}
+
+// Records of 4 doubles (a, b, c, unused), one per grain: the partners'
+// positions and velocities as the force kernel reads them. gather3 takes
+// the records at base + 4 index[l] as three lane vectors, by 8 loads of 256
+// bits and a transpose instead of three gathers (AMD Zen 5 issues one
+// 8-double gather per about 14 cycles, build/bench/machine_peak; the
+// transpose is 8 loads and 7 shuffles); put3 writes 8 lanes as the 8
+// consecutive records at base (base 64-byte aligned). The same values as
+// gathers from three arrays, bit for bit.
+inline void gather3(const double* base, I index, V& a, V& b, V& c) {
+#if defined(__AVX512F__)
+  const auto at = [base](std::uint32_t j) { return base + 4 * static_cast<std::size_t>(j); };
+  const auto pair = [&](int lo, int hi) {
+    return _mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_loadu_pd(at(index[lo]))), _mm256_loadu_pd(at(index[hi])),
+                              1);
+  };
+  const __m512d r04 = pair(0, 4), r15 = pair(1, 5), r26 = pair(2, 6), r37 = pair(3, 7);
+  const __m512d t0 = _mm512_unpacklo_pd(r04, r15);  // a0 a1 c0 c1 | a4 a5 c4 c5
+  const __m512d t1 = _mm512_unpackhi_pd(r04, r15);  // b0 b1 .  .  | b4 b5 .  .
+  const __m512d t2 = _mm512_unpacklo_pd(r26, r37);  // a2 a3 c2 c3 | a6 a7 c6 c7
+  const __m512d t3 = _mm512_unpackhi_pd(r26, r37);
+  const __m512i first = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13), second = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+  a = reinterpret_cast<V>(_mm512_permutex2var_pd(t0, first, t2));
+  b = reinterpret_cast<V>(_mm512_permutex2var_pd(t1, first, t3));
+  c = reinterpret_cast<V>(_mm512_permutex2var_pd(t0, second, t2));
+#else
+  for (int l = 0; l < kLanes; ++l) {
+    const std::size_t r = 4 * static_cast<std::size_t>(index[l]);
+    a[l] = base[r];
+    b[l] = base[r + 1];
+    c[l] = base[r + 2];
+  }
+#endif
+}
+
+inline void put3(double* base, V a, V b, V c) {
+#if defined(__AVX512F__)
+  const __m512i spread_lo = _mm512_setr_epi64(0, 8, 1, 9, 2, 10, 3, 11), spread_hi = _mm512_setr_epi64(4, 12, 5, 13, 6, 14, 7, 15);
+  const __m512d za = reinterpret_cast<__m512d>(a), zb = reinterpret_cast<__m512d>(b), zc = reinterpret_cast<__m512d>(c);
+  const __m512d zero = _mm512_setzero_pd();
+  const __m512d ab_lo = _mm512_permutex2var_pd(za, spread_lo, zb);   // a0 b0 a1 b1 a2 b2 a3 b3
+  const __m512d ab_hi = _mm512_permutex2var_pd(za, spread_hi, zb);   // a4 b4 ... a7 b7
+  const __m512d c_lo = _mm512_permutex2var_pd(zc, spread_lo, zero);  // c0 0 c1 0 c2 0 c3 0
+  const __m512d c_hi = _mm512_permutex2var_pd(zc, spread_hi, zero);
+  const __m512i even = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11), odd = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
+  _mm512_store_pd(base, _mm512_permutex2var_pd(ab_lo, even, c_lo));  // records 0, 1
+  _mm512_store_pd(base + 8, _mm512_permutex2var_pd(ab_lo, odd, c_lo));
+  _mm512_store_pd(base + 16, _mm512_permutex2var_pd(ab_hi, even, c_hi));
+  _mm512_store_pd(base + 24, _mm512_permutex2var_pd(ab_hi, odd, c_hi));
+#else
+  for (int l = 0; l < kLanes; ++l) {
+    base[4 * l] = a[l];
+    base[4 * l + 1] = b[l];
+    base[4 * l + 2] = c[l];
+    base[4 * l + 3] = 0.0;
+  }
 #endif
 }
 
