@@ -474,7 +474,7 @@ class Kernel {
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
       V xj, yj, zj;
-      simd8::gather3(pos4, j, xj, yj, zj);
+      simd8::gather3(pos4, pj + s0, xj, yj, zj);
       const V dx = along_x.nearest(xi - xj);
       const V dy = along_y.nearest(yi - yj);
       const V dz = zi - zj;
@@ -548,8 +548,8 @@ class Kernel {
       const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
                               : simd8::load(pmeff + s0);
       V vxj, vyj, vzj, wxj, wyj, wzj;
-      simd8::gather3(vel4, j, vxj, vyj, vzj);
-      simd8::gather3(rot4, j, wxj, wyj, wzj);
+      simd8::gather3(vel4, pj + s0, vxj, vyj, vzj);
+      simd8::gather3(rot4, pj + s0, wxj, wyj, wzj);
       const V vx = vxi - vxj, vy = vyi - vyj, vz = vzi - vzj;
       const V vn = vx * nx + vy * ny + vz * nz;
       const V f_spring = touching ? normal.spring(overlap) : V{};

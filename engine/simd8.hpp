@@ -104,7 +104,9 @@ inline V gather(const double* base, I index) {
 // transpose is 8 loads and 7 shuffles); put3 writes 8 lanes as the 8
 // consecutive records at base (base 64-byte aligned). The same values as
 // gathers from three arrays, bit for bit.
-inline void gather3(const double* base, I index, V& a, V& b, V& c) {
+// The indices are read from memory one by one (as scalars: extracting them
+// from a vector register costs a shuffle and a move each).
+inline void gather3(const double* base, const std::uint32_t* index, V& a, V& b, V& c) {
 #if defined(__AVX512F__)
   const auto at = [base](std::uint32_t j) { return base + 4 * static_cast<std::size_t>(j); };
   const auto pair = [&](int lo, int hi) {
