@@ -14,8 +14,17 @@ if(PLUGFLOW_AB_DIR)
   set(ab_kernel ${PLUGFLOW_AB_DIR}/engine/force_loop.cpp)
   add_executable(kernel_ab kernel_ab.cpp ${ab_kernel})
   target_link_libraries(kernel_ab PRIVATE plugflow_io)
+  # B compiled as this tree compiles its kernel (engine/CMakeLists.txt's
+  # options for force_loop.cpp), plus PLUGFLOW_AB_FLAGS (to measure a flag).
+  get_source_file_property(kernel_options ${PROJECT_SOURCE_DIR}/engine/force_loop.cpp
+    DIRECTORY ${PROJECT_SOURCE_DIR}/engine COMPILE_OPTIONS)
+  if(NOT kernel_options)
+    set(kernel_options "")
+  endif()
+  set(PLUGFLOW_AB_FLAGS "" CACHE STRING "extra compile options for kernel_ab's B kernel (a ;-list)")
   set_source_files_properties(${ab_kernel} PROPERTIES
-    COMPILE_DEFINITIONS "compute_forces=compute_forces_b;release_force_buffers=release_force_buffers_b;force_buffer_bytes=force_buffer_bytes_b;simd8=simd8_b")
+    COMPILE_DEFINITIONS "compute_forces=compute_forces_b;release_force_buffers=release_force_buffers_b;force_buffer_bytes=force_buffer_bytes_b;simd8=simd8_b"
+    COMPILE_OPTIONS "${kernel_options};${PLUGFLOW_AB_FLAGS}")
   # B's kernel against B's own headers: only if the types both kernels share
   # (GrainStore, NeighbourList, ForceRequest, EnergyTally) and their inline
   # members are the same in both trees; otherwise the linker keeps one copy

@@ -36,7 +36,7 @@ struct ContactRow {
   std::size_t k;                             // the row (slot depth) in its group
 };
 
-// Which store the kernel's grain records (ForceScratch::pos4, ...) hold:
+// Which store the kernel's grain records (ForceScratch::pos3, ...) hold:
 // the arrays they were written beside, and their length.
 struct RecordStamp {
   std::array<const double*, 9> arrays{};
@@ -54,22 +54,18 @@ struct ForceScratch {
   std::vector<std::vector<ContactRow>> rows;  // per team thread: a group's rows for the full path
   std::vector<EnergyTally> partial;            // per block
   std::vector<std::vector<ContactEnd>> ended;  // per block
-  AlignedVector<double> vx, vy, vz, wx, wy, wz;  // the kicked velocities, swapped into the store at the end
-  AlignedVector<double> x, y, z;                 // with drift_next: the drifted positions, likewise
   // The partners' positions, velocities and angular velocities as records
-  // of 4 doubles per grain (simd8::gather3: loads and a transpose instead of
+  // of 3 doubles per grain (simd8::gather3: loads and a transpose instead of
   // 9 gathers). The fused step writes the next step's into next_*, swapped
   // in at the end; any other call packs them from the store first, unless
   // they are the store's (`records`: nothing but the kernel's fused drift
   // has moved the grains since, ForceRequest::moved >= 0).
-  AlignedVector<double> pos4, vel4, rot4, next_pos4, next_vel4, next_rot4;
+  AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;
   RecordStamp records;
   WorkSplit split;                             // the threads' shares of the blocks
   ShareClaims claims;                          // and who takes which block of them
-  std::array<AlignedVector<double>*, 6> velocity_buffers() { return {&vx, &vy, &vz, &wx, &wy, &wz}; }
-  std::array<AlignedVector<double>*, 3> position_buffers() { return {&x, &y, &z}; }
   std::array<AlignedVector<double>*, 6> record_buffers() {
-    return {&pos4, &vel4, &rot4, &next_pos4, &next_vel4, &next_rot4};
+    return {&pos3, &vel3, &rot3, &next_pos3, &next_vel3, &next_rot3};
   }
 };
 
@@ -104,7 +100,7 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // grain, nearest first (NeighbourList), in four passes over the slot rows
 // (row k: the k-th slot of each of the 8 grains):
 //  1. every row: the geometry, from its own grain i to the partner j
-//     (the 8 partners' position records, ForceScratch::pos4). Rows where no lane touches,
+//     (the 8 partners' position records, ForceScratch::pos3). Rows where no lane touches,
 //     none is in the cohesive reach and none holds history stop here; the
 //     others keep dx, dy, dz, r^2 in a per-thread L1 buffer (ContactRow).
 //     Rows that held history are kept without those tests (a branch on
@@ -132,9 +128,10 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // Then, per grain: gravity, the total force and torque, the work of each
 // part over the trapezoid halves that meet at this evaluation (pass 4; the
 // sum over grains of F_part,i . dx_i equals the sum over pairs of F_part .
-// (dx_i - dx_j)), the closing half kick into a second velocity buffer (other
-// groups still read the old velocities) and, with ForceRequest::drift_next,
-// the next step's opening kick and drift into a second position buffer. No
+// (dx_i - dx_j)), the closing half kick and, with ForceRequest::drift_next,
+// the next step's opening kick and drift, into the store in place (other
+// groups read the partners' old state from the records, ForceScratch::pos3,
+// and the fused step writes the next records beside). No
 // group waits for another: the threads take contiguous shares of the
 // blocks of groups (each core keeps its share in cache), sized by the time
 // each took on the last calls (WorkSplit: the base's blocks cost more);
@@ -176,14 +173,12 @@ class Kernel {
     if (req_.moved < 0.0) list_.forget_clearances();
     else list_.travel += 2.0 * req_.moved;  // a pair's gap shrinks by at most both grains' moves
     const std::size_t deepest = std::max<std::size_t>(1, list_.max_depth());
-    if (req_.kick)
-      for (AlignedVector<double>* v : scratch_.velocity_buffers()) v->resize(n);
-    if constexpr (kFused)
-      for (AlignedVector<double>* v : scratch_.position_buffers()) v->resize(n);
     const bool records_current = req_.moved >= 0.0 && scratch_.records.matches(g_);
-    for (AlignedVector<double>* v : {&scratch_.pos4, &scratch_.vel4, &scratch_.rot4}) v->resize(4 * n);
+    const std::size_t record_doubles = simd8::kRecord * n + 1;  // gather3 reads one double past the last record
+    for (AlignedVector<double>* v : {&scratch_.pos3, &scratch_.vel3, &scratch_.rot3}) v->resize(record_doubles);
     if constexpr (kFused)
-      for (AlignedVector<double>* v : {&scratch_.next_pos4, &scratch_.next_vel4, &scratch_.next_rot4}) v->resize(4 * n);
+      for (AlignedVector<double>* v : {&scratch_.next_pos3, &scratch_.next_vel3, &scratch_.next_rot3})
+        v->resize(record_doubles);
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
@@ -227,22 +222,9 @@ class Kernel {
     scratch_.split.update();
     scratch_.records.valid = false;
     if constexpr (kFused) {
-      std::swap(scratch_.pos4, scratch_.next_pos4);
-      std::swap(scratch_.vel4, scratch_.next_vel4);
-      std::swap(scratch_.rot4, scratch_.next_rot4);
-    }
-    if constexpr (kFused) {
-      std::swap(g_.x, scratch_.x);
-      std::swap(g_.y, scratch_.y);
-      std::swap(g_.z, scratch_.z);
-    }
-    if (req_.kick) {
-      std::swap(g_.vx, scratch_.vx);
-      std::swap(g_.vy, scratch_.vy);
-      std::swap(g_.vz, scratch_.vz);
-      std::swap(g_.wx, scratch_.wx);
-      std::swap(g_.wy, scratch_.wy);
-      std::swap(g_.wz, scratch_.wz);
+      std::swap(scratch_.pos3, scratch_.next_pos3);
+      std::swap(scratch_.vel3, scratch_.next_vel3);
+      std::swap(scratch_.rot3, scratch_.next_rot3);
     }
     if constexpr (kFused) {  // the records now hold the store's next state
       scratch_.records.arrays = RecordStamp::of(g_);
@@ -293,26 +275,25 @@ class Kernel {
           kick_i(half_kick_per_torque(dt, mass, radius)) {}
   };
 
-  // Grains i0 .. i0 + valid - 1 as records (a, b, c, 0) at `records`.
+  // Grains i0 .. i0 + valid - 1 as records (a, b, c) at `records`.
   static void put_records(double* records, std::size_t i0, std::size_t valid, V a, V b, V c) {
-    if (valid == simd8::kLanes) return simd8::put3(records + 4 * i0, a, b, c);
+    if (valid == simd8::kLanes) return simd8::put3(records + simd8::kRecord * i0, a, b, c);
     for (std::size_t l = 0; l < valid; ++l) {
-      double* r = records + 4 * (i0 + l);
+      double* r = records + simd8::kRecord * (i0 + l);
       r[0] = a[l];
       r[1] = b[l];
       r[2] = c[l];
-      r[3] = 0.0;
     }
   }
   // Group G's records from the store.
   void pack_records(std::size_t G) {
     const GrainStore& g = g_;
     const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
-    put_records(scratch_.pos4.data(), i0, valid, lanes(g.x.data(), i0, valid, 0.0), lanes(g.y.data(), i0, valid, 0.0),
+    put_records(scratch_.pos3.data(), i0, valid, lanes(g.x.data(), i0, valid, 0.0), lanes(g.y.data(), i0, valid, 0.0),
                 lanes(g.z.data(), i0, valid, 0.0));
-    put_records(scratch_.vel4.data(), i0, valid, lanes(g.vx.data(), i0, valid, 0.0),
+    put_records(scratch_.vel3.data(), i0, valid, lanes(g.vx.data(), i0, valid, 0.0),
                 lanes(g.vy.data(), i0, valid, 0.0), lanes(g.vz.data(), i0, valid, 0.0));
-    put_records(scratch_.rot4.data(), i0, valid, lanes(g.wx.data(), i0, valid, 0.0),
+    put_records(scratch_.rot3.data(), i0, valid, lanes(g.wx.data(), i0, valid, 0.0),
                 lanes(g.wy.data(), i0, valid, 0.0), lanes(g.wz.data(), i0, valid, 0.0));
   }
 
@@ -328,11 +309,12 @@ class Kernel {
   double contact_height(std::uint32_t i, std::uint32_t j) const {
     const GrainStore& g = g_;
     const std::uint32_t a = g.id[i] < g.id[j] ? i : j, b = a == i ? j : i;
-    const double dx = box_.image_near_x(g.x[a] - g.x[b]), dy = box_.image_near_y(g.y[a] - g.y[b]),
-                 dz = g.z[a] - g.z[b];
+    const double* pa = scratch_.pos3.data() + simd8::kRecord * a;  // the store may hold the next step already
+    const double* pb = scratch_.pos3.data() + simd8::kRecord * b;
+    const double dx = box_.image_near_x(pa[0] - pb[0]), dy = box_.image_near_y(pa[1] - pb[1]), dz = pa[2] - pb[2];
     const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
     const double radsum = g.radius[a] + g.radius[b];
-    return g.z[b] + (g.radius[b] - 0.5 * (radsum - r)) * dz / r;
+    return pb[2] + (g.radius[b] - 0.5 * (radsum - r)) * dz / r;
   }
 
   // Contact begins and ends in the lanes of `changed` (slots s0 + lane).
@@ -435,9 +417,9 @@ class Kernel {
     const double* __restrict pwy = g.wy.data();
     const double* __restrict pwz = g.wz.data();
     const double* __restrict prad = g.radius.data();
-    const double* __restrict pos4 = scratch_.pos4.data();
-    const double* __restrict vel4 = scratch_.vel4.data();
-    const double* __restrict rot4 = scratch_.rot4.data();
+    const double* __restrict pos3 = scratch_.pos3.data();
+    const double* __restrict vel3 = scratch_.vel3.data();
+    const double* __restrict rot3 = scratch_.rot3.data();
     const std::uint32_t* __restrict pj = list.neighbour.data();
     const double* __restrict pmeff = list.meff.data();
     double* __restrict hux = list.ux.data();
@@ -474,7 +456,7 @@ class Kernel {
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
       V xj, yj, zj;
-      simd8::gather3(pos4, pj + s0, xj, yj, zj);
+      simd8::gather3(pos3, pj + s0, xj, yj, zj);
       const V dx = along_x.nearest(xi - xj);
       const V dy = along_y.nearest(yi - yj);
       const V dz = zi - zj;
@@ -548,8 +530,8 @@ class Kernel {
       const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
                               : simd8::load(pmeff + s0);
       V vxj, vyj, vzj, wxj, wyj, wzj;
-      simd8::gather3(vel4, pj + s0, vxj, vyj, vzj);
-      simd8::gather3(rot4, pj + s0, wxj, wyj, wzj);
+      simd8::gather3(vel3, pj + s0, vxj, vyj, vzj);
+      simd8::gather3(rot3, pj + s0, wxj, wyj, wzj);
       const V vx = vxi - vxj, vy = vyi - vyj, vz = vzi - vzj;
       const V vn = vx * nx + vy * ny + vz * nz;
       const V f_spring = touching ? normal.spring(overlap) : V{};
@@ -704,10 +686,10 @@ class Kernel {
         nwz = live ? fma(kick_i, tz, nwz) : nwz;
         const V x1 = live ? fma(step, nvx, xi) : xi, y1 = live ? fma(step, nvy, yi) : yi,
                 z1 = live ? fma(step, nvz, zi) : zi;
-        put3(scratch_.x, scratch_.y, scratch_.z, i0, valid, x1, y1, z1);
-        put_records(scratch_.next_pos4.data(), i0, valid, x1, y1, z1);
-        put_records(scratch_.next_vel4.data(), i0, valid, nvx, nvy, nvz);
-        put_records(scratch_.next_rot4.data(), i0, valid, nwx, nwy, nwz);
+        put3(g.x, g.y, g.z, i0, valid, x1, y1, z1);
+        put_records(scratch_.next_pos3.data(), i0, valid, x1, y1, z1);
+        put_records(scratch_.next_vel3.data(), i0, valid, nvx, nvy, nvz);
+        put_records(scratch_.next_rot3.data(), i0, valid, nwx, nwy, nwz);
         const V dx = x1 - lanes(g.x_built.data(), i0, valid, 0.0), dy = y1 - lanes(g.y_built.data(), i0, valid, 0.0),
                 dz = z1 - lanes(g.z_built.data(), i0, valid, 0.0);
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
@@ -725,8 +707,8 @@ class Kernel {
         t.max_drift_off_sq = simd8::max(
             t.max_drift_off_sq, FlowReference::off_sq(mx, my, mz, ux, uy, uz, ax, ay, az, dt, step_ca_));
       }
-      put3(scratch_.vx, scratch_.vy, scratch_.vz, i0, valid, nvx, nvy, nvz);
-      put3(scratch_.wx, scratch_.wy, scratch_.wz, i0, valid, nwx, nwy, nwz);
+      put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
+      put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
     }
     if constexpr (kVirial) {
       double* virial = req_.virial->data();
@@ -816,8 +798,6 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
 
 void release_force_buffers() {
   ForceScratch& s = force_scratch();
-  for (AlignedVector<double>* v : s.velocity_buffers()) AlignedVector<double>().swap(*v);
-  for (AlignedVector<double>* v : s.position_buffers()) AlignedVector<double>().swap(*v);
   for (AlignedVector<double>* v : s.record_buffers()) AlignedVector<double>().swap(*v);
   s.records.valid = false;
   huge_pages::return_memory();  // else the freed buffers stay resident in huge pages partly in use
@@ -826,8 +806,6 @@ void release_force_buffers() {
 std::size_t force_buffer_bytes() {
   ForceScratch& s = force_scratch();
   std::size_t bytes = 0;
-  for (AlignedVector<double>* v : s.velocity_buffers()) bytes += v->capacity() * sizeof(double);
-  for (AlignedVector<double>* v : s.position_buffers()) bytes += v->capacity() * sizeof(double);
   for (AlignedVector<double>* v : s.record_buffers()) bytes += v->capacity() * sizeof(double);
   for (const std::vector<ContactRow>& r : s.rows) bytes += r.capacity() * sizeof(ContactRow);
   return bytes;

@@ -96,19 +96,22 @@ inline V gather(const double* base, I index) {
 #endif
 }
 
-// Records of 4 doubles (a, b, c, unused), one per grain: the partners'
-// positions and velocities as the force kernel reads them. gather3 takes
-// the records at base + 4 index[l] as three lane vectors, by 8 loads of 256
-// bits and a transpose instead of three gathers (AMD Zen 5 issues one
-// 8-double gather per about 14 cycles, build/bench/machine_peak; the
-// transpose is 8 loads and 7 shuffles); put3 writes 8 lanes as the 8
-// consecutive records at base (base 64-byte aligned). The same values as
-// gathers from three arrays, bit for bit.
-// The indices are read from memory one by one (as scalars: extracting them
-// from a vector register costs a shuffle and a move each).
+// Records of 3 doubles (a, b, c), one per grain, back to back: the
+// partners' positions and velocities as the force kernel reads them.
+// gather3 takes the records at base + 3 index[l] as three lane vectors, by
+// 8 loads of 256 bits (each reads the next record's a too, unused: a
+// buffer holds one double past its last record) and a transpose instead of
+// three gathers (AMD Zen 5 issues one 8-double gather per about 14 cycles,
+// build/bench/machine_peak; this is 8 loads and 7 shuffles). The indices
+// are read from memory one by one (as scalars: extracting them from a
+// vector register costs a shuffle and a move each). put3 writes 8 lanes as
+// the 8 consecutive records at base (64-byte aligned): 3 stores. The same
+// values as gathers from three arrays, bit for bit.
+constexpr std::size_t kRecord = 3;
+
 inline void gather3(const double* base, const std::uint32_t* index, V& a, V& b, V& c) {
 #if defined(__AVX512F__)
-  const auto at = [base](std::uint32_t j) { return base + 4 * static_cast<std::size_t>(j); };
+  const auto at = [base](std::uint32_t j) { return base + kRecord * static_cast<std::size_t>(j); };
   const auto pair = [&](int lo, int hi) {
     return _mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_loadu_pd(at(index[lo]))), _mm256_loadu_pd(at(index[hi])),
                               1);
@@ -124,7 +127,7 @@ inline void gather3(const double* base, const std::uint32_t* index, V& a, V& b, 
   c = reinterpret_cast<V>(_mm512_permutex2var_pd(t0, second, t2));
 #else
   for (int l = 0; l < kLanes; ++l) {
-    const std::size_t r = 4 * static_cast<std::size_t>(index[l]);
+    const std::size_t r = kRecord * static_cast<std::size_t>(index[l]);
     a[l] = base[r];
     b[l] = base[r + 1];
     c[l] = base[r + 2];
@@ -134,24 +137,22 @@ inline void gather3(const double* base, const std::uint32_t* index, V& a, V& b, 
 
 inline void put3(double* base, V a, V b, V c) {
 #if defined(__AVX512F__)
-  const __m512i spread_lo = _mm512_setr_epi64(0, 8, 1, 9, 2, 10, 3, 11), spread_hi = _mm512_setr_epi64(4, 12, 5, 13, 6, 14, 7, 15);
   const __m512d za = reinterpret_cast<__m512d>(a), zb = reinterpret_cast<__m512d>(b), zc = reinterpret_cast<__m512d>(c);
-  const __m512d zero = _mm512_setzero_pd();
-  const __m512d ab_lo = _mm512_permutex2var_pd(za, spread_lo, zb);   // a0 b0 a1 b1 a2 b2 a3 b3
-  const __m512d ab_hi = _mm512_permutex2var_pd(za, spread_hi, zb);   // a4 b4 ... a7 b7
-  const __m512d c_lo = _mm512_permutex2var_pd(zc, spread_lo, zero);  // c0 0 c1 0 c2 0 c3 0
-  const __m512d c_hi = _mm512_permutex2var_pd(zc, spread_hi, zero);
-  const __m512i even = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11), odd = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
-  _mm512_store_pd(base, _mm512_permutex2var_pd(ab_lo, even, c_lo));  // records 0, 1
-  _mm512_store_pd(base + 8, _mm512_permutex2var_pd(ab_lo, odd, c_lo));
-  _mm512_store_pd(base + 16, _mm512_permutex2var_pd(ab_hi, even, c_hi));
-  _mm512_store_pd(base + 24, _mm512_permutex2var_pd(ab_hi, odd, c_hi));
+  // a and b to their places (a: 0-7, b: 8-15; 0 where c goes), then c.
+  const auto record_part = [&](__m512i ab, __mmask8 c_lanes, __m512i from_c) {
+    return _mm512_mask_permutexvar_pd(_mm512_permutex2var_pd(za, ab, zb), c_lanes, from_c, zc);
+  };
+  _mm512_store_pd(base, record_part(_mm512_setr_epi64(0, 8, 0, 1, 9, 0, 2, 10), 0x24,     // a0 b0 c0 a1 b1 c1 a2 b2
+                                    _mm512_setr_epi64(0, 0, 0, 0, 0, 1, 0, 0)));
+  _mm512_store_pd(base + 8, record_part(_mm512_setr_epi64(0, 3, 11, 0, 4, 12, 0, 5), 0x49,  // c2 a3 b3 c3 a4 b4 c4 a5
+                                        _mm512_setr_epi64(2, 0, 0, 3, 0, 0, 4, 0)));
+  _mm512_store_pd(base + 16, record_part(_mm512_setr_epi64(13, 0, 6, 14, 0, 7, 15, 0), 0x92,  // b5 c5 a6 b6 c6 a7 b7 c7
+                                         _mm512_setr_epi64(0, 5, 0, 0, 6, 0, 0, 7)));
 #else
   for (int l = 0; l < kLanes; ++l) {
-    base[4 * l] = a[l];
-    base[4 * l + 1] = b[l];
-    base[4 * l + 2] = c[l];
-    base[4 * l + 3] = 0.0;
+    base[kRecord * l] = a[l];
+    base[kRecord * l + 1] = b[l];
+    base[kRecord * l + 2] = c[l];
   }
 #endif
 }
