@@ -172,8 +172,10 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   }
   std::vector<std::size_t> order(n);
   std::iota(order.begin(), order.end(), 0);
-  for (std::size_t w = 0; w < n; w += kBalanceWindow)
-    std::stable_sort(order.begin() + w, order.begin() + std::min(n, w + kBalanceWindow),
+  const std::size_t windows = (n + kBalanceWindow - 1) / kBalanceWindow;
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+  for (std::size_t w = 0; w < windows; ++w)  // each window on its own: the same order on any number of threads
+    std::stable_sort(order.begin() + w * kBalanceWindow, order.begin() + std::min(n, (w + 1) * kBalanceWindow),
                      [&](std::size_t a, std::size_t b) {
                        return in_reach[a] != in_reach[b] ? in_reach[a] > in_reach[b] : count[a] > count[b];
                      });
