@@ -178,3 +178,53 @@ TEST_CASE("determinism: the fused next-step kick and drift give bitwise the same
     }
   }
 }
+
+// The kernel keeps the partners' positions and velocities as records
+// beside the store (force_loop.cpp), valid only for the store they were
+// written for: two simulations stepped in turn on one thread must each
+// run as they do alone (with records of the other's store taken for their
+// own, the forces would be wrong from the second step on).
+TEST_CASE("determinism: two simulations stepped in turn run as each alone") {
+  const std::int64_t steps = 300;
+  const std::vector<double> alone = run_pile(1, false, steps, 0.8, false, true);
+  const std::vector<double> alone_shuffled = run_pile(1, true, steps, 0.8, false, true);
+  omp_set_num_threads(1);
+  const std::size_t threshold = parallel_threshold();
+  parallel_threshold() = 0;
+  auto pile = [](bool shuffle) {
+    Simulation sim = falling_pile(0, 0.8);
+    sim.grains = settled_pile(false);
+    sim.params.gamma_t = 10.0;
+    if (shuffle) {
+      std::vector<std::size_t> order(sim.grains.size());
+      std::iota(order.begin(), order.end(), 0);
+      std::shuffle(order.begin(), order.end(), std::mt19937_64(42));
+      sim.grains.permute(order);
+    }
+    sim.setup();
+    return sim;
+  };
+  Simulation a = pile(false), b = pile(true);
+  for (std::int64_t k = 1; k <= steps; ++k) {
+    const bool plain = k == steps || k % 7 == 0;  // as run_pile's fused runs
+    a.advance(k == steps, nullptr, !plain);
+    b.advance(k == steps, nullptr, !plain);
+  }
+  std::vector<double> sa = state_by_id(a), sb = state_by_id(b);
+  for (Simulation* sim : {&a, &b}) {
+    const Observables o = sim->observe();
+    std::vector<double>& s = sim == &a ? sa : sb;
+    for (double v : {o.kinetic_translational, o.kinetic_rotational, o.work_gravity, o.work_normal_spring,
+                     o.work_tangential, o.work_cohesion, o.dissipation_normal, o.dissipation_friction,
+                     o.budget_residual})
+      s.push_back(v);
+  }
+  omp_set_num_threads(omp_get_num_procs());
+  parallel_threshold() = threshold;
+  REQUIRE(sa.size() == alone.size());
+  REQUIRE(sb.size() == alone_shuffled.size());
+  CHECK(std::equal(sa.begin(), sa.end(), alone.begin()));
+  CHECK(std::equal(sb.begin(), sb.end(), alone_shuffled.begin()));
+  // The shuffled store is the same physics: the same state by id.
+  CHECK(std::equal(sa.begin(), sa.end(), sb.begin()));
+}
