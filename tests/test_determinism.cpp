@@ -54,17 +54,9 @@ const GrainStore& settled_pile(bool polydisperse) {
   return polydisperse ? poly : mono;
 }
 
-// Tilts the settled pile to 24 degrees and runs it for `steps`.
-// fused: most steps take the next step's opening kick and drift in the
-// force pass (Simulation::advance's drift_next), every 7th and the last not;
-// else every step measures (a kernel of its own: the budget's arithmetic
-// must not depend on which kernel took a step).
-std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion,
-                             bool polydisperse = false, bool fused = false, std::int64_t* builds = nullptr,
-                             double skin = 0.0) {
-  omp_set_num_threads(threads);
-  const std::size_t threshold = parallel_threshold();
-  parallel_threshold() = 0;  // thread even this small pile
+// The settled pile, set up; shuffle: in a random store order (the same
+// physics).
+Simulation pile(bool shuffle, double cohesion, bool polydisperse = false, double skin = 0.0) {
   Simulation sim = falling_pile(0, cohesion);
   sim.grains = settled_pile(polydisperse);
   sim.params.gamma_t = 10.0;
@@ -76,6 +68,21 @@ std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, doub
     sim.grains.permute(order);
   }
   sim.setup();
+  return sim;
+}
+
+// Tilts the settled pile to 24 degrees and runs it for `steps`.
+// fused: most steps take the next step's opening kick and drift in the
+// force pass (Simulation::advance's drift_next), every 7th and the last not;
+// else every step measures (a kernel of its own: the budget's arithmetic
+// must not depend on which kernel took a step).
+std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, double cohesion,
+                             bool polydisperse = false, bool fused = false, std::int64_t* builds = nullptr,
+                             double skin = 0.0) {
+  omp_set_num_threads(threads);
+  const std::size_t threshold = parallel_threshold();
+  parallel_threshold() = 0;  // thread even this small pile
+  Simulation sim = pile(shuffle, cohesion, polydisperse, skin);
   for (std::int64_t k = 1; k <= steps; ++k) {
     const bool plain = !fused || k == steps || k % 7 == 0;
     sim.advance(!fused || k == steps, nullptr, !plain);
@@ -191,20 +198,7 @@ TEST_CASE("determinism: two simulations stepped in turn run as each alone") {
   omp_set_num_threads(1);
   const std::size_t threshold = parallel_threshold();
   parallel_threshold() = 0;
-  auto pile = [](bool shuffle) {
-    Simulation sim = falling_pile(0, 0.8);
-    sim.grains = settled_pile(false);
-    sim.params.gamma_t = 10.0;
-    if (shuffle) {
-      std::vector<std::size_t> order(sim.grains.size());
-      std::iota(order.begin(), order.end(), 0);
-      std::shuffle(order.begin(), order.end(), std::mt19937_64(42));
-      sim.grains.permute(order);
-    }
-    sim.setup();
-    return sim;
-  };
-  Simulation a = pile(false), b = pile(true);
+  Simulation a = pile(false, 0.8), b = pile(true, 0.8);
   for (std::int64_t k = 1; k <= steps; ++k) {
     const bool plain = k == steps || k % 7 == 0;  // as run_pile's fused runs
     a.advance(k == steps, nullptr, !plain);
