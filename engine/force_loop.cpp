@@ -557,21 +557,23 @@ class Kernel {
       contact.trial.u0 = touching ? trial.u0 : V{};
       contact.trial.u1 = touching ? trial.u1 : V{};
       contact.trial.u2 = touching ? trial.u2 : V{};
-      contact.trial.ft0 = touching ? trial.ft0 : V{};
-      contact.trial.ft1 = touching ? trial.ft1 : V{};
-      contact.trial.ft2 = touching ? trial.ft2 : V{};
+      if constexpr (kDamped) {  // else pass 3 takes -kt u again: three stores and loads fewer
+        contact.trial.ft0 = touching ? trial.ft0 : V{};
+        contact.trial.ft1 = touching ? trial.ft1 : V{};
+        contact.trial.ft2 = touching ? trial.ft2 : V{};
+      }
       contact.trial.u_sq = trial.u_sq;
       if constexpr (kDamped) {
         contact.trial.d0 = trial.d0;
         contact.trial.d1 = trial.d1;
         contact.trial.d2 = trial.d2;
       }
-      contact.bound = tangential.mu * simd8::abs(f_spring + f_damp + f_coh);
+      contact.bound = tangential.mu * simd8::abs(Cohesion::enabled ? f_spring + f_damp + f_coh : f_spring + f_damp);
       const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
       simd8::store(pflags + s0, simd8::narrow(next_flags));
       contact.f_spring = f_spring;
       contact.f_damp = f_damp;
-      contact.f_coh = f_coh;
+      if constexpr (Cohesion::enabled) contact.f_coh = f_coh;
       if constexpr (kMeasure) {
         const M counted = touching & speaks;
         contact.counted = counted;
@@ -589,7 +591,13 @@ class Kernel {
       using simd8::fma;
       const std::size_t s0 = base + row.k * simd8::kLanes;
       V u0, u1, u2, ft0, ft1, ft2;
-      tangential.slide(row.trial, row.bound, u0, u1, u2, ft0, ft1, ft2);
+      laws::TangentialTrial<V> trial = row.trial;
+      if constexpr (!kDamped) {  // as stick's trial force, bit for bit (-0 where u = 0 adds as +0 to the sums)
+        trial.ft0 = -(tangential.kt * trial.u0);
+        trial.ft1 = -(tangential.kt * trial.u1);
+        trial.ft2 = -(tangential.kt * trial.u2);
+      }
+      tangential.slide(trial, row.bound, u0, u1, u2, ft0, ft1, ft2);
       simd8::store(hux + s0, u0);
       simd8::store(huy + s0, u1);
       simd8::store(huz + s0, u2);
@@ -597,7 +605,7 @@ class Kernel {
       row.ft1 = ft1;
       row.ft2 = ft2;
       const V nx = row.nx, ny = row.ny, nz = row.nz;
-      const V fn = row.f_spring + row.f_damp + row.f_coh;
+      const V fn = Cohesion::enabled ? row.f_spring + row.f_damp + row.f_coh : row.f_spring + row.f_damp;
       const V f[3] = {fma(fn, nx, ft0), fma(fn, ny, ft1), fma(fn, nz, ft2)};
       fx_pairs = fx_pairs + f[0];
       fy_pairs = fy_pairs + f[1];
