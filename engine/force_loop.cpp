@@ -30,7 +30,6 @@ struct ContactRow {
   V dx, dy, dz, rsq;                         // pass 1: the geometry
   V nx, ny, nz, f_spring, f_damp, f_coh;     // pass 2: the normal and the normal force parts
   laws::TangentialTrial<V> trial;            // pass 2: the tangential step, as if it sticks (d: with gamma_t)
-  V bound;                                   // pass 2: mu |F_N|
   V ft0, ft1, ft2;                           // pass 3: the tangential force
   M counted;                                 // pass 2, with kMeasure: the lanes that touch and speak
   std::size_t k;                             // the row (slot depth) in its group
@@ -562,13 +561,12 @@ class Kernel {
         contact.trial.ft1 = touching ? trial.ft1 : V{};
         contact.trial.ft2 = touching ? trial.ft2 : V{};
       }
-      contact.trial.u_sq = trial.u_sq;
       if constexpr (kDamped) {
+        contact.trial.u_sq = trial.u_sq;
         contact.trial.d0 = trial.d0;
         contact.trial.d1 = trial.d1;
         contact.trial.d2 = trial.d2;
       }
-      contact.bound = tangential.mu * simd8::abs(Cohesion::enabled ? f_spring + f_damp + f_coh : f_spring + f_damp);
       const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
       simd8::store(pflags + s0, simd8::narrow(next_flags));
       contact.f_spring = f_spring;
@@ -597,7 +595,8 @@ class Kernel {
         trial.ft1 = -(tangential.kt * trial.u1);
         trial.ft2 = -(tangential.kt * trial.u2);
       }
-      tangential.slide(trial, row.bound, u0, u1, u2, ft0, ft1, ft2);
+      const V fn = Cohesion::enabled ? row.f_spring + row.f_damp + row.f_coh : row.f_spring + row.f_damp;
+      tangential.slide(trial, tangential.mu * simd8::abs(fn), u0, u1, u2, ft0, ft1, ft2);  // mu |F_N|
       simd8::store(hux + s0, u0);
       simd8::store(huy + s0, u1);
       simd8::store(huz + s0, u2);
@@ -605,7 +604,6 @@ class Kernel {
       row.ft1 = ft1;
       row.ft2 = ft2;
       const V nx = row.nx, ny = row.ny, nz = row.nz;
-      const V fn = Cohesion::enabled ? row.f_spring + row.f_damp + row.f_coh : row.f_spring + row.f_damp;
       const V f[3] = {fma(fn, nx, ft0), fma(fn, ny, ft1), fma(fn, nz, ft2)};
       fx_pairs = fx_pairs + f[0];
       fy_pairs = fy_pairs + f[1];

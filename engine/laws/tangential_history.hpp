@@ -12,7 +12,7 @@ template <class T>
 struct TangentialTrial {
   T u0, u1, u2;     // after the step and the rotation
   T ft0, ft1, ft2;  // the trial force
-  T u_sq;           // |u|^2 before the rotation (0: no force if it slides)
+  T u_sq;           // with damping: |u|^2 before the rotation (0: no force if it slides)
   T d0, d1, d2;     // with damping: m_eff gamma_t vt / kt
 };
 
@@ -48,7 +48,9 @@ struct TangentialHistory {
       u1 += vt1 * dt;
       u2 += vt2 * dt;
     }
-    t.u_sq = u0 * u0 + u1 * u1 + u2 * u2;
+    // Without damping, u = 0 before the rotation is u = 0 and ft = 0 after
+    // it, which never slides: the test is needed only with damping.
+    if constexpr (kDamped) t.u_sq = u0 * u0 + u1 * u1 + u2 * u2;
     if constexpr (kAdvance) {
       const T un = u0 * nx + u1 * ny + u2 * nz;
       u0 -= un * nx;
@@ -91,22 +93,26 @@ struct TangentialHistory {
     ft2 = t.ft2;
     const T ft_sq = ft0 * ft0 + ft1 * ft1 + ft2 * ft2;
     const auto slides = ft_sq > bound * bound;
-    const auto stuck_at_zero = t.u_sq == 0.0;
     const T scale = bound * simd8::rsqrt(ft_sq);
-    const T zero = T{} * 0.0;
-    T us0 = scale * u0, us1 = scale * u1, us2 = scale * u2;
     if constexpr (kDamped) {
-      us0 = scale * (u0 + t.d0) - t.d0;
-      us1 = scale * (u1 + t.d1) - t.d1;
-      us2 = scale * (u2 + t.d2) - t.d2;
+      const auto stuck_at_zero = t.u_sq == 0.0;
+      const T zero = T{} * 0.0;
+      const T us0 = scale * (u0 + t.d0) - t.d0, us1 = scale * (u1 + t.d1) - t.d1, us2 = scale * (u2 + t.d2) - t.d2;
+      const auto rescale_u = slides && !stuck_at_zero;
+      u0 = select(rescale_u, us0, u0);
+      u1 = select(rescale_u, us1, u1);
+      u2 = select(rescale_u, us2, u2);
+      ft0 = select(slides, select(stuck_at_zero, zero, ft0 * scale), ft0);
+      ft1 = select(slides, select(stuck_at_zero, zero, ft1 * scale), ft1);
+      ft2 = select(slides, select(stuck_at_zero, zero, ft2 * scale), ft2);
+    } else {  // u = 0 before the rotation never slides (stick)
+      u0 = select(slides, scale * u0, u0);
+      u1 = select(slides, scale * u1, u1);
+      u2 = select(slides, scale * u2, u2);
+      ft0 = select(slides, ft0 * scale, ft0);
+      ft1 = select(slides, ft1 * scale, ft1);
+      ft2 = select(slides, ft2 * scale, ft2);
     }
-    const auto rescale_u = slides && !stuck_at_zero;
-    u0 = select(rescale_u, us0, u0);
-    u1 = select(rescale_u, us1, u1);
-    u2 = select(rescale_u, us2, u2);
-    ft0 = select(slides, select(stuck_at_zero, zero, ft0 * scale), ft0);
-    ft1 = select(slides, select(stuck_at_zero, zero, ft1 * scale), ft1);
-    ft2 = select(slides, select(stuck_at_zero, zero, ft2 * scale), ft2);
   }
 
   template <class T>
