@@ -29,7 +29,7 @@ using simd8::V;
 struct ContactRow {
   V dx, dy, dz, rsq;                         // pass 1: the geometry
   V nx, ny, nz, f_spring, f_damp, f_coh;     // pass 2: the normal and the normal force parts
-  laws::TangentialTrial<V> trial;            // pass 2: the tangential step, as if it sticks (d: with gamma_t)
+  laws::TangentialTrial<V> trial;            // pass 2: the tangential step, as if it sticks (ft, u_sq, d: with gamma_t)
   V ft0, ft1, ft2;                           // pass 3: the tangential force
   M counted;                                 // pass 2, with kMeasure: the lanes that touch and speak
   std::size_t k;                             // the row (slot depth) in its group
@@ -219,16 +219,13 @@ class Kernel {
         for (std::size_t b; (b = scratch_.claims.take_back((me + other) % team)) != ShareClaims::kNone;) run_block(b);
     }
     scratch_.split.update();
-    scratch_.records.valid = false;
+    scratch_.records.valid = kFused;  // only the fused step writes the records of the state it leaves
     if constexpr (kFused) {
       std::swap(scratch_.pos3, scratch_.next_pos3);
       std::swap(scratch_.vel3, scratch_.next_vel3);
       std::swap(scratch_.rot3, scratch_.next_rot3);
-    }
-    if constexpr (kFused) {  // the records now hold the store's next state
       scratch_.records.arrays = RecordStamp::of(g_);
       scratch_.records.n = n;
-      scratch_.records.valid = true;
     }
     EnergyTally total;
     for (const EnergyTally& p : scratch_.partial) total.add(p);
@@ -556,12 +553,10 @@ class Kernel {
       contact.trial.u0 = touching ? trial.u0 : V{};
       contact.trial.u1 = touching ? trial.u1 : V{};
       contact.trial.u2 = touching ? trial.u2 : V{};
-      if constexpr (kDamped) {  // else pass 3 takes -kt u again: three stores and loads fewer
+      if constexpr (kDamped) {  // else pass 3 takes the spring force from u again: fewer stores and loads
         contact.trial.ft0 = touching ? trial.ft0 : V{};
         contact.trial.ft1 = touching ? trial.ft1 : V{};
         contact.trial.ft2 = touching ? trial.ft2 : V{};
-      }
-      if constexpr (kDamped) {
         contact.trial.u_sq = trial.u_sq;
         contact.trial.d0 = trial.d0;
         contact.trial.d1 = trial.d1;
@@ -591,9 +586,9 @@ class Kernel {
       V u0, u1, u2, ft0, ft1, ft2;
       laws::TangentialTrial<V> trial = row.trial;
       if constexpr (!kDamped) {  // as stick's trial force, bit for bit (-0 where u = 0 adds as +0 to the sums)
-        trial.ft0 = -(tangential.kt * trial.u0);
-        trial.ft1 = -(tangential.kt * trial.u1);
-        trial.ft2 = -(tangential.kt * trial.u2);
+        trial.ft0 = tangential.spring_force(trial.u0);
+        trial.ft1 = tangential.spring_force(trial.u1);
+        trial.ft2 = tangential.spring_force(trial.u2);
       }
       const V fn = Cohesion::enabled ? row.f_spring + row.f_damp + row.f_coh : row.f_spring + row.f_damp;
       tangential.slide(trial, tangential.mu * simd8::abs(fn), u0, u1, u2, ft0, ft1, ft2);  // mu |F_N|

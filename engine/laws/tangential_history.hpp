@@ -72,12 +72,16 @@ struct TangentialHistory {
       t.d1 = damp * vt1 / kt;
       t.d2 = damp * vt2 / kt;
     } else {
-      t.ft0 = -(kt * u0);
-      t.ft1 = -(kt * u1);
-      t.ft2 = -(kt * u2);
+      t.ft0 = spring_force(u0);
+      t.ft1 = spring_force(u1);
+      t.ft2 = spring_force(u2);
     }
     return t;
   }
+
+  // The undamped trial force, one component: -kt u.
+  template <class T>
+  T spring_force(T u) const { return -(kt * u); }
 
   // The bound is mu |F_N| (F_N the whole normal force). The comparison is
   // |ft|^2 > bound^2 and 1 / |ft| comes from simd8::rsqrt, so the divider
