@@ -17,7 +17,8 @@
 # grain-steps, so every size does the same work), A = 0, theta 24, no dump,
 # checkpoint or contact log; REPS runs per size and thread count (default
 # 3), interleaved; median and min-max of ns per mobile grain-step over the
-# time loop (plugflow's "done: N steps in T s"; it includes the end-of-run checkpoint).
+# time loop (plugflow's "done: N steps in T s": the stepping loop, without the step-0
+# output and the end-of-run checkpoint, as LAMMPS's "Loop time" leaves out its setup).
 # Prints the table and writes it to bench/results/scaling_<shape>.txt with the machine.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)

@@ -22,8 +22,10 @@
 # threads spin by default; with mpi_yield_when_idle 1 LAMMPS's 2-rank loop
 # was 2% slower, session 11).
 # grain-steps/s counts mobile grains over the time loop (plugflow's "done:
-# N steps in T s", LAMMPS's "Loop time"); the wall time of the whole process (reading
-# the file, setup) is given beside it. KE = translational + rotational of
+# N steps in T s", the stepping loop without the step-0 output and the
+# end-of-run checkpoint; LAMMPS's "Loop time", without its setup); the wall
+# time of the whole process (reading the file, setup, the checkpoint) is
+# given beside it. KE = translational + rotational of
 # the mobile grains at the last step.
 # Prints the table and writes it to bench/results/vs_lammps_<state>.txt with
 # the machine.

@@ -89,13 +89,16 @@ int drive(Simulation& sim, const Scene& scene, const std::string& scene_toml, co
   const std::int64_t first_step = sim.step;
   RunLoop loop(sim, scene, scene_toml, dir, log, std::move(dump), std::move(contacts), std::move(steady));
   if (loop.run() == RunOutcome::interrupted) return 0;
-  const double seconds = wall_seconds() - start;
+  const double seconds = wall_seconds() - start, stepping = loop.loop_seconds();
   const Observables obs = sim.observe();
   std::ostringstream done;
-  done << "done: " << sim.step - first_step << " steps in " << seconds << " s, "
-       << static_cast<double>(sim.step - first_step) * static_cast<double>(sim.grains.mobile_count()) / seconds
+  // The rate is that of the stepping loop; the step-0 output and the
+  // end-of-run checkpoint are in the second time.
+  done << "done: " << sim.step - first_step << " steps in " << stepping << " s, "
+       << static_cast<double>(sim.step - first_step) * static_cast<double>(sim.grains.mobile_count()) / stepping
        << " grain-steps/s, " << sim.list.builds() << " neighbour builds, energy budget residual "
-       << obs.budget_residual << " (work done by gravity " << obs.work_gravity << ")";
+       << obs.budget_residual << " (work done by gravity " << obs.work_gravity << "); " << seconds
+       << " s with the step-0 output and the end-of-run checkpoint";
   const std::string memory = "memory: " + memory_census(sim).line(sim.grains.size());
   std::cerr << done.str() << "\n" << memory << "\n";
   log << done.str() << "\n" << memory << "\n" << std::flush;

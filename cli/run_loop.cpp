@@ -179,6 +179,7 @@ RunOutcome RunLoop::run() {
   }
   // A resume at the step where the run stopped as steady stops again.
   bool stop = steady_enough();
+  const double loop_start = wall_seconds();
   while (!stop && (end_step() < 0 || sim_.step < end_step())) {
     const int sig = signals::stop_requested();
     if (sig && !sim_.ahead()) {
@@ -222,6 +223,7 @@ RunOutcome RunLoop::run() {
     if (thermo) stop = steady_enough();
     progress(false);
   }
+  loop_seconds_ = wall_seconds() - loop_start;
   checkpoint("end of run");
   flush_outputs();
   progress(true);

@@ -32,6 +32,11 @@ class RunLoop {
   // Runs until the scene's end or a stop signal; throws NumericalFailure,
   // and CheckpointWriteError when a checkpoint cannot be written.
   RunOutcome run();
+  // Wall seconds of the stepping loop of the last run(): the steps with
+  // their thermo rows, frames and periodic checkpoints, but neither the
+  // step-0 output before it nor the end-of-run checkpoint after it (as
+  // LAMMPS's "Loop time" leaves out its setup).
+  double loop_seconds() const { return loop_seconds_; }
 
  private:
   void write_frame(const std::vector<double>& virial);
@@ -56,6 +61,7 @@ class RunLoop {
   std::unique_ptr<ContactLogWriter> contacts_;
   std::unique_ptr<SteadyWatch> steady_;
   double wall_start_ = 0, wall_last_progress_ = 0, wall_last_checkpoint_ = 0;
+  double loop_seconds_ = 0;
   std::int64_t step_start_ = 0, last_checkpoint_step_ = -1;
 };
 
