@@ -60,6 +60,7 @@ double timed_step(Simulation& sim, Kernel kernel, bool& beyond_skin, bool in_hug
   r.drift_next = true;
   r.skin = sim.settings.skin;
   r.moved = 0.0;  // only the evaluations' own drifts move the grains here
+  r.records = &sim.records;  // a kernel before session 14 ignores them and keeps its store up to date
   const auto t0 = std::chrono::steady_clock::now();
   const EnergyTally tally = kernel(sim.grains, sim.list, sim.box, sim.params, r);
   const auto t1 = std::chrono::steady_clock::now();
@@ -98,6 +99,7 @@ int main(int argc, char** argv) {
     a.setup();
     a.advance(false, nullptr, true);  // from here on each evaluation takes the next kick and drift
     huge_pages::enable(b_huge);
+    a.records.write_back(a.grains);  // B may be a kernel that reads the store
     Simulation b = a;
     huge_pages::enable(true);
     std::vector<double> ta, tb, ratio;
@@ -121,6 +123,8 @@ int main(int argc, char** argv) {
       ratio.push_back(nb / na);
       ++taken;
     }
+    a.records.write_back(a.grains);  // a kernel since session 14 leaves the state in the records
+    b.records.write_back(b.grains);
     const bool same = a.grains.x == b.grains.x && a.grains.vx == b.grains.vx && a.grains.wz == b.grains.wz;
     std::printf("%s: %.0f grains, %d threads, %lld steps each: ns per grain-step A p10 %.2f median %.2f, "
                 "B p10 %.2f median %.2f; B / A per step: median %.4f (p25 %.4f, p75 %.4f); trajectories %s\n",

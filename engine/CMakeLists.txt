@@ -5,6 +5,7 @@ add_library(plugflow_engine
   flow_reference.cpp
   contact_history.cpp
   force_loop.cpp
+  grain_records.cpp
   integrator.cpp
   memory_census.cpp
   simulation.cpp

@@ -35,37 +35,16 @@ struct ContactRow {
   std::size_t k;                             // the row (slot depth) in its group
 };
 
-// Which store the kernel's grain records (ForceScratch::pos3, ...) hold:
-// the arrays they were written beside, and their length.
-struct RecordStamp {
-  std::array<const double*, 9> arrays{};
-  std::size_t n = 0;
-  bool valid = false;
-  static std::array<const double*, 9> of(const GrainStore& g) {
-    return {g.x.data(), g.y.data(), g.z.data(), g.vx.data(), g.vy.data(), g.vz.data(),
-            g.wx.data(), g.wy.data(), g.wz.data()};
-  }
-  bool matches(const GrainStore& g) const { return valid && n == g.size() && arrays == of(g); }
-};
-
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
   std::vector<std::vector<ContactRow>> rows;  // per team thread: a group's rows for the full path
   std::vector<EnergyTally> partial;            // per block
   std::vector<std::vector<ContactEnd>> ended;  // per block
-  // The partners' positions, velocities and angular velocities as records
-  // of 3 doubles per grain (simd8::gather3: loads and a transpose instead of
-  // 9 gathers). The fused step writes the next step's into next_*, swapped
-  // in at the end; any other call packs them from the store first, unless
-  // they are the store's (`records`: nothing but the kernel's fused drift
-  // has moved the grains since, ForceRequest::moved >= 0).
-  AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;
-  RecordStamp records;
+  // The records of a call whose request brings none (ForceRequest::
+  // records): packed from the store on every such call.
+  GrainRecords records;
   WorkSplit split;                             // the threads' shares of the blocks
   ShareClaims claims;                          // and who takes which block of them
-  std::array<AlignedVector<double>*, 6> record_buffers() {
-    return {&pos3, &vel3, &rot3, &next_pos3, &next_vel3, &next_rot3};
-  }
 };
 
 // One per calling thread (the OpenMP team works inside one call).
@@ -148,7 +127,7 @@ class Kernel {
  public:
   Kernel(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in, const ForceRequest& req,
          ForceScratch& scratch)
-      : g_(g), list_(list), box_(box), req_(req), scratch_(scratch),
+      : g_(g), list_(list), box_(box), req_(req), scratch_(scratch), rec_(req.records ? *req.records : scratch.records),
         normal_(laws_in.normal),
         tangential_{laws_in.kt, laws_in.gamma_t, laws_in.mu},
         reach_(laws_in.reach),
@@ -172,12 +151,17 @@ class Kernel {
     if (req_.moved < 0.0) list_.forget_clearances();
     else list_.travel += 2.0 * req_.moved;  // a pair's gap shrinks by at most both grains' moves
     const std::size_t deepest = std::max<std::size_t>(1, list_.max_depth());
-    const bool records_current = req_.moved >= 0.0 && scratch_.records.matches(g_);
+    // The records hold the state when nothing but the kernel's fused drift
+    // has moved the grains since it wrote them (ForceRequest::moved >= 0);
+    // else they are packed from the store, which must then be up to date.
+    GrainRecords& rec = rec_;
+    const bool records_current = req_.records && req_.moved >= 0.0 && rec.current_for(n);
+    if (!records_current && rec.store_behind)
+      throw std::logic_error("compute_forces: the store is behind its records (GrainRecords::write_back first)");
     const std::size_t record_doubles = simd8::kRecord * n + 1;  // gather3 reads one double past the last record
-    for (AlignedVector<double>* v : {&scratch_.pos3, &scratch_.vel3, &scratch_.rot3}) v->resize(record_doubles);
+    for (AlignedVector<double>* v : {&rec.pos3, &rec.vel3, &rec.rot3}) v->resize(record_doubles);
     if constexpr (kFused)
-      for (AlignedVector<double>* v : {&scratch_.next_pos3, &scratch_.next_vel3, &scratch_.next_rot3})
-        v->resize(record_doubles);
+      for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
@@ -219,13 +203,15 @@ class Kernel {
         for (std::size_t b; (b = scratch_.claims.take_back((me + other) % team)) != ShareClaims::kNone;) run_block(b);
     }
     scratch_.split.update();
-    scratch_.records.valid = kFused;  // only the fused step writes the records of the state it leaves
+    // Only the fused step writes the records of the state it leaves, and
+    // only there (the store is behind); any other writes the store.
+    rec.valid = kFused;
+    rec.store_behind = kFused;
+    rec.n = n;
     if constexpr (kFused) {
-      std::swap(scratch_.pos3, scratch_.next_pos3);
-      std::swap(scratch_.vel3, scratch_.next_vel3);
-      std::swap(scratch_.rot3, scratch_.next_rot3);
-      scratch_.records.arrays = RecordStamp::of(g_);
-      scratch_.records.n = n;
+      std::swap(rec.pos3, rec.next_pos3);
+      std::swap(rec.vel3, rec.next_vel3);
+      std::swap(rec.rot3, rec.next_rot3);
     }
     EnergyTally total;
     for (const EnergyTally& p : scratch_.partial) total.add(p);
@@ -281,15 +267,26 @@ class Kernel {
       r[2] = c[l];
     }
   }
+  // Grains i0 .. i0 + valid - 1 from their records (lanes past the end: 0).
+  static void own_records(const double* records, std::size_t i0, std::size_t valid, V& a, V& b, V& c) {
+    if (valid == simd8::kLanes) return simd8::load3(records + simd8::kRecord * i0, a, b, c);
+    a = b = c = V{};
+    for (std::size_t l = 0; l < valid; ++l) {
+      const double* r = records + simd8::kRecord * (i0 + l);
+      a[l] = r[0];
+      b[l] = r[1];
+      c[l] = r[2];
+    }
+  }
   // Group G's records from the store.
   void pack_records(std::size_t G) {
     const GrainStore& g = g_;
     const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
-    put_records(scratch_.pos3.data(), i0, valid, lanes(g.x.data(), i0, valid, 0.0), lanes(g.y.data(), i0, valid, 0.0),
+    put_records(rec_.pos3.data(), i0, valid, lanes(g.x.data(), i0, valid, 0.0), lanes(g.y.data(), i0, valid, 0.0),
                 lanes(g.z.data(), i0, valid, 0.0));
-    put_records(scratch_.vel3.data(), i0, valid, lanes(g.vx.data(), i0, valid, 0.0),
+    put_records(rec_.vel3.data(), i0, valid, lanes(g.vx.data(), i0, valid, 0.0),
                 lanes(g.vy.data(), i0, valid, 0.0), lanes(g.vz.data(), i0, valid, 0.0));
-    put_records(scratch_.rot3.data(), i0, valid, lanes(g.wx.data(), i0, valid, 0.0),
+    put_records(rec_.rot3.data(), i0, valid, lanes(g.wx.data(), i0, valid, 0.0),
                 lanes(g.wy.data(), i0, valid, 0.0), lanes(g.wz.data(), i0, valid, 0.0));
   }
 
@@ -305,8 +302,8 @@ class Kernel {
   double contact_height(std::uint32_t i, std::uint32_t j) const {
     const GrainStore& g = g_;
     const std::uint32_t a = g.id[i] < g.id[j] ? i : j, b = a == i ? j : i;
-    const double* pa = scratch_.pos3.data() + simd8::kRecord * a;  // the store may hold the next step already
-    const double* pb = scratch_.pos3.data() + simd8::kRecord * b;
+    const double* pa = rec_.pos3.data() + simd8::kRecord * a;  // the store may hold the next step already
+    const double* pb = rec_.pos3.data() + simd8::kRecord * b;
     const double dx = box_.image_near_x(pa[0] - pb[0]), dy = box_.image_near_y(pa[1] - pb[1]), dz = pa[2] - pb[2];
     const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
     const double radsum = g.radius[a] + g.radius[b];
@@ -403,19 +400,10 @@ class Kernel {
     const double dt = req_.dt;
     const auto normal = normal_;
     const auto tangential = tangential_;
-    const double* __restrict px = g.x.data();
-    const double* __restrict py = g.y.data();
-    const double* __restrict pz = g.z.data();
-    const double* __restrict pvx = g.vx.data();
-    const double* __restrict pvy = g.vy.data();
-    const double* __restrict pvz = g.vz.data();
-    const double* __restrict pwx = g.wx.data();
-    const double* __restrict pwy = g.wy.data();
-    const double* __restrict pwz = g.wz.data();
     const double* __restrict prad = g.radius.data();
-    const double* __restrict pos3 = scratch_.pos3.data();
-    const double* __restrict vel3 = scratch_.vel3.data();
-    const double* __restrict rot3 = scratch_.rot3.data();
+    const double* __restrict pos3 = rec_.pos3.data();
+    const double* __restrict vel3 = rec_.vel3.data();
+    const double* __restrict rot3 = rec_.rot3.data();
     const std::uint32_t* __restrict pj = list.neighbour.data();
     const double* __restrict pmeff = list.meff.data();
     double* __restrict hux = list.ux.data();
@@ -423,9 +411,10 @@ class Kernel {
     double* __restrict huz = list.uz.data();
     std::uint8_t* __restrict pflags = list.flags.data();
 
-    const V xi = lanes(px, i0, valid, 0.0), yi = lanes(py, i0, valid, 0.0), zi = lanes(pz, i0, valid, 0.0);
-    const V vxi = lanes(pvx, i0, valid, 0.0), vyi = lanes(pvy, i0, valid, 0.0), vzi = lanes(pvz, i0, valid, 0.0);
-    const V wxi = lanes(pwx, i0, valid, 0.0), wyi = lanes(pwy, i0, valid, 0.0), wzi = lanes(pwz, i0, valid, 0.0);
+    V xi, yi, zi, vxi, vyi, vzi, wxi, wyi, wzi;
+    own_records(pos3, i0, valid, xi, yi, zi);
+    own_records(vel3, i0, valid, vxi, vyi, vzi);
+    own_records(rot3, i0, valid, wxi, wyi, wzi);
     const V ri = kUniform ? simd8::broadcast(uniform_radius_) : lanes(prad, i0, valid, 1.0);
     M real{};  // slots per lane
     if (valid == simd8::kLanes) real = simd8::widen(simd8::load(list.count.data() + i0));
@@ -687,10 +676,9 @@ class Kernel {
         nwz = live ? fma(kick_i, tz, nwz) : nwz;
         const V x1 = live ? fma(step, nvx, xi) : xi, y1 = live ? fma(step, nvy, yi) : yi,
                 z1 = live ? fma(step, nvz, zi) : zi;
-        put3(g.x, g.y, g.z, i0, valid, x1, y1, z1);
-        put_records(scratch_.next_pos3.data(), i0, valid, x1, y1, z1);
-        put_records(scratch_.next_vel3.data(), i0, valid, nvx, nvy, nvz);
-        put_records(scratch_.next_rot3.data(), i0, valid, nwx, nwy, nwz);
+        put_records(rec_.next_pos3.data(), i0, valid, x1, y1, z1);
+        put_records(rec_.next_vel3.data(), i0, valid, nvx, nvy, nvz);
+        put_records(rec_.next_rot3.data(), i0, valid, nwx, nwy, nwz);
         const V dx = x1 - lanes(g.x_built.data(), i0, valid, 0.0), dy = y1 - lanes(g.y_built.data(), i0, valid, 0.0),
                 dz = z1 - lanes(g.z_built.data(), i0, valid, 0.0);
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
@@ -708,9 +696,15 @@ class Kernel {
         t.max_drift_off_sq = simd8::max(
             t.max_drift_off_sq, FlowReference::off_sq(mx, my, mz, ux, uy, uz, ax, ay, az, dt, step_ca_));
       }
-      put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
-      put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
+      if constexpr (!kFused) {
+        put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
+        put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
+      }
+    } else {
+      put3(g.vx, g.vy, g.vz, i0, valid, vxi, vyi, vzi);
+      put3(g.wx, g.wy, g.wz, i0, valid, wxi, wyi, wzi);
     }
+    if constexpr (!kFused) put3(g.x, g.y, g.z, i0, valid, xi, yi, zi);
     if constexpr (kVirial) {
       double* virial = req_.virial->data();
       for (std::size_t l = 0; l < valid; ++l)
@@ -738,6 +732,7 @@ class Kernel {
   const Box& box_;
   const ForceRequest& req_;
   ForceScratch& scratch_;
+  GrainRecords& rec_;
   laws::NormalHooke normal_;
   laws::TangentialHistory<kDamped> tangential_;
   Cohesion cohesion_{};
@@ -774,8 +769,10 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
   // damping or size dispersion runs code that does not evaluate them at all.
   ForceScratch& scratch = force_scratch();
   if (request.drift_next) {
-    if (request.measure || request.virial || !request.advance_history || !request.kick)
-      throw std::logic_error("compute_forces: drift_next with a measure, a virial, no kick or no history step");
+    if (request.measure || request.virial || !request.advance_history || !request.kick || !request.records)
+      throw std::logic_error(
+          "compute_forces: drift_next with a measure, a virial, no kick, no history step or no records to leave "
+          "the state in");
     return with_flags(
         [&](auto cohesive, auto damped, auto uniform) {
           using Cohesion = std::conditional_t<decltype(cohesive)::value, laws::GaussianCohesion, laws::NoCohesion>;
@@ -799,15 +796,14 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
 
 void release_force_buffers() {
   ForceScratch& s = force_scratch();
-  for (AlignedVector<double>* v : s.record_buffers()) AlignedVector<double>().swap(*v);
-  s.records.valid = false;
+  s.records.release();
   huge_pages::return_memory();  // else the freed buffers stay resident in huge pages partly in use
 }
 
 std::size_t force_buffer_bytes() {
   ForceScratch& s = force_scratch();
   std::size_t bytes = 0;
-  for (AlignedVector<double>* v : s.record_buffers()) bytes += v->capacity() * sizeof(double);
+  bytes += s.records.bytes();
   for (const std::vector<ContactRow>& r : s.rows) bytes += r.capacity() * sizeof(ContactRow);
   return bytes;
 }

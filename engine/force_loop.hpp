@@ -12,6 +12,7 @@
 #include "engine/box.hpp"
 #include "engine/contact_params.hpp"
 #include "engine/energy_tally.hpp"
+#include "engine/grain_records.hpp"
 #include "engine/grain_store.hpp"
 #include "engine/neighbour_list.hpp"
 
@@ -32,8 +33,9 @@ struct ForceRequest {
   bool measure = false;         // potential energies and contact count
   bool kick = false;            // then the closing half kick of v and w with the new forces
   // With kick: then also the next step's opening half kick and drift, so
-  // that the store holds x_{k+1} and v_{k+1/2} (not v_k; the forces are not
-  // stored), and the tally says whether a grain moved beyond skin / 2 of
+  // that `records` hold x_{k+1} and v_{k+1/2} (not v_k; the forces are not
+  // stored) and the store's x, v, w are left behind them
+  // (GrainRecords::store_behind), and the tally says whether a grain moved beyond skin / 2 of
   // its position at the last list build and how far the grains are from
   // the list's mean flow (Simulation::advance decides on a rebuild; the
   // drift counts in list.flow.drifts). Only with kick and advance_history
@@ -56,14 +58,18 @@ struct ForceRequest {
   // are packed from the store again. Rows that are skipped hold no contact
   // and none can begin in them, so the result is the same either way.
   double moved = -1.0;
+  // The caller's records of this store (GrainRecords; needed with
+  // drift_next, which leaves the state there). Null: the kernel packs its
+  // own on every call.
+  GrainRecords* records = nullptr;
 };
 
 // Computes fx..tz for every grain (zero for frozen ones) and the tally.
 EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& box,
                            const ContactParams& params, const ForceRequest& request);
 
-// Frees the calling thread's kernel buffers (the second velocity and
-// position buffers: 72 B per grain), which hold nothing between calls; the
+// Frees the calling thread's kernel buffers (its row buffers and the
+// records of calls that bring none), which hold nothing between calls; the
 // next call allocates them again. A list rebuild calls it so that its own
 // temporaries take their place instead of adding to the peak.
 void release_force_buffers();

@@ -157,6 +157,28 @@ inline void put3(double* base, V a, V b, V c) {
 #endif
 }
 
+// load3 reads the 8 consecutive records at base (64-byte aligned) as three
+// lane vectors: put3 undone, 3 loads and 6 shuffles.
+inline void load3(const double* base, V& a, V& b, V& c) {
+#if defined(__AVX512F__)
+  const __m512d r0 = _mm512_load_pd(base), r1 = _mm512_load_pd(base + 8), r2 = _mm512_load_pd(base + 16);
+  // r0 = a0 b0 c0 a1 b1 c1 a2 b2, r1 = c2 a3 b3 c3 a4 b4 c4 a5, r2 = b5 c5 a6 b6 c6 a7 b7 c7
+  const auto lanes_of = [&](__m512i from_r0_r1, __mmask8 r2_lanes, __m512i from_r2) {
+    return reinterpret_cast<V>(
+        _mm512_mask_permutexvar_pd(_mm512_permutex2var_pd(r0, from_r0_r1, r1), r2_lanes, from_r2, r2));
+  };
+  a = lanes_of(_mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), 0xC0, _mm512_setr_epi64(0, 0, 0, 0, 0, 0, 2, 5));
+  b = lanes_of(_mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), 0xE0, _mm512_setr_epi64(0, 0, 0, 0, 0, 0, 3, 6));
+  c = lanes_of(_mm512_setr_epi64(2, 5, 8, 11, 14, 0, 0, 0), 0xE0, _mm512_setr_epi64(0, 0, 0, 0, 0, 1, 4, 7));
+#else
+  for (int l = 0; l < kLanes; ++l) {
+    a[l] = base[kRecord * l];
+    b[l] = base[kRecord * l + 1];
+    c[l] = base[kRecord * l + 2];
+  }
+#endif
+}
+
 // 1 / sqrt(x) to about 1 ulp, without the divider: with AVX-512, the
 // 14-bit estimate and two Newton steps (error ~ 2^-56 plus round-off: a
 // few ulp, not correctly rounded, but the same bits for the same x, so the

@@ -32,6 +32,7 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
 
 void Simulation::rebuild() {
   release_force_buffers();  // stale between steps; the history table takes their memory
+  records.release();        // (the store is up to date: Simulation::advance wrote them back)
   const FlowReference previous_flow = list.flow.take_profile();  // A is fitted from it after the build
   const ContactTable history = list.extract_history(grains);
   for (std::size_t i = 0; i < grains.size(); ++i) {
@@ -109,6 +110,9 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   const bool drift_pending = ahead_;  // the previous evaluation took this step's drift
   const bool moved_far =
       ahead_ ? ahead_expired_ : list_expired(kick_and_drift(grains, list.flow, settings.dt, settings.skin));
+  // The build and the reorder read the store, which the fused step left
+  // behind its records.
+  if (moved_far || reorder_due_) records.write_back(grains);
   ahead_ = false;
   ++step;
   if (moved_far) rebuild();
@@ -119,6 +123,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   r.drift_next = drift_next;
   r.skin = settings.skin;
   r.moved = moved_far || !drift_pending ? -1.0 : 0.0;  // kick_and_drift's motion is not counted
+  r.records = &records;
   const EnergyTally tally = compute_forces(grains, list, box, params, r);
   ahead_ = drift_next;
   ahead_expired_ = drift_next && list_expired({tally.beyond_skin, tally.max_shift_off});

@@ -69,6 +69,9 @@ struct Observables {
 class Simulation {
  public:
   GrainStore grains;
+  // The kernel's copy of the grains' state; between fused steps (ahead())
+  // the state lives there and `grains`' x, v, w are behind it.
+  GrainRecords records;
   Box box;
   ContactParams params;
   SimulationSettings settings;

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <optional>
 #include <random>
 
 #include "engine/parallel.hpp"
@@ -26,6 +27,17 @@ std::vector<double> state_by_id(const Simulation& sim) {
     for (double v : {g.x[i] + g.image_x[i] * sim.box.lx, g.y[i] + g.image_y[i] * sim.box.ly, g.z[i], g.vx[i], g.vy[i],
                      g.vz[i], g.wx[i], g.wy[i], g.wz[i], g.fx[i], g.fy[i], g.fz[i], g.tx[i], g.ty[i], g.tz[i]})
       s.push_back(v);
+  return s;
+}
+
+// The state by id, then the observables that sum over the run.
+std::vector<double> final_state(const Simulation& sim) {
+  std::vector<double> s = state_by_id(sim);
+  const Observables o = sim.observe();
+  for (double v : {o.kinetic_translational, o.kinetic_rotational, o.work_gravity, o.work_normal_spring,
+                   o.work_tangential, o.work_cohesion, o.dissipation_normal, o.dissipation_friction,
+                   o.budget_residual})
+    s.push_back(v);
   return s;
 }
 
@@ -88,13 +100,8 @@ std::vector<double> run_pile(int threads, bool shuffle, std::int64_t steps, doub
     sim.advance(!fused || k == steps, nullptr, !plain);
   }
   if (builds) *builds = sim.list.builds();
-  std::vector<double> s = state_by_id(sim);
-  const Observables o = sim.observe();
-  for (double v : {o.kinetic_translational, o.kinetic_rotational, o.work_gravity, o.work_normal_spring,
-                   o.work_tangential, o.work_cohesion, o.dissipation_normal, o.dissipation_friction,
-                   o.budget_residual})
-    s.push_back(v);
-  CHECK(2 * o.contacts > static_cast<std::int64_t>(sim.grains.mobile_count()));  // dense: ~0.9 contacts per grain
+  std::vector<double> s = final_state(sim);
+  CHECK(2 * sim.observe().contacts > static_cast<std::int64_t>(sim.grains.mobile_count()));  // dense: ~0.9 contacts per grain
   omp_set_num_threads(omp_get_num_procs());
   parallel_threshold() = threshold;
   return s;
@@ -204,15 +211,7 @@ TEST_CASE("determinism: two simulations stepped in turn run as each alone") {
     a.advance(k == steps, nullptr, !plain);
     b.advance(k == steps, nullptr, !plain);
   }
-  std::vector<double> sa = state_by_id(a), sb = state_by_id(b);
-  for (Simulation* sim : {&a, &b}) {
-    const Observables o = sim->observe();
-    std::vector<double>& s = sim == &a ? sa : sb;
-    for (double v : {o.kinetic_translational, o.kinetic_rotational, o.work_gravity, o.work_normal_spring,
-                     o.work_tangential, o.work_cohesion, o.dissipation_normal, o.dissipation_friction,
-                     o.budget_residual})
-      s.push_back(v);
-  }
+  const std::vector<double> sa = final_state(a), sb = final_state(b);
   omp_set_num_threads(omp_get_num_procs());
   parallel_threshold() = threshold;
   REQUIRE(sa.size() == alone.size());
@@ -221,4 +220,33 @@ TEST_CASE("determinism: two simulations stepped in turn run as each alone") {
   CHECK(std::equal(sb.begin(), sb.end(), alone_shuffled.begin()));
   // The shuffled store is the same physics: the same state by id.
   CHECK(std::equal(sa.begin(), sa.end(), sb.begin()));
+}
+
+// Between two fused steps the state lives in the simulation's records, and
+// the store's x, v, w are behind (engine/grain_records.hpp): a copy taken
+// there must carry the state and run on as the original does.
+TEST_CASE("determinism: a simulation copied between two fused steps runs on as the original") {
+  const std::int64_t steps = 300, copied_at = 150;
+  const std::vector<double> alone = run_pile(1, false, steps, 0.8, false, true);
+  omp_set_num_threads(1);
+  const std::size_t threshold = parallel_threshold();
+  parallel_threshold() = 0;
+  Simulation a = pile(false, 0.8);
+  std::optional<Simulation> copy;
+  for (std::int64_t k = 1; k <= steps; ++k) {
+    const bool plain = k == steps || k % 7 == 0;  // as run_pile's fused runs
+    Simulation& sim = copy ? *copy : a;
+    sim.advance(k == steps, nullptr, !plain);
+    if (k == copied_at) {
+      REQUIRE(a.ahead());
+      REQUIRE(a.records.store_behind);
+      copy.emplace(a);
+      a = pile(true, 0.0);  // the original's store and records are gone
+    }
+  }
+  const std::vector<double> s = final_state(*copy);
+  omp_set_num_threads(omp_get_num_procs());
+  parallel_threshold() = threshold;
+  REQUIRE(s.size() == alone.size());
+  CHECK(std::equal(s.begin(), s.end(), alone.begin()));
 }

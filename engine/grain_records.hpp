@@ -1,0 +1,39 @@
+#pragma once
+// The grains' positions, velocities and spins as the force kernel reads
+// them: records of 3 doubles per grain (x y z, vx vy vz, wx wy wz), so
+// that 8 partners come in by 8 loads and a transpose (simd8::gather3)
+// rather than 9 gathers, and a group's own 8 grains by 3 loads
+// (simd8::load3).
+//
+// Between the fused steps (ForceRequest::drift_next) the state lives here
+// only: the fused kernel writes the next step's records (next_*, swapped
+// in at the end) and not the store's x, v and w, whose bytes the step then
+// neither reads nor writes (bench/README.md, session 14). `store_behind`
+// says so; write_back() brings the store up to date, and any evaluation
+// that is not fused writes it itself. Owned by the Simulation beside its
+// store, so that a copy of a simulation between two fused steps carries
+// its state, and two simulations stepped in turn keep theirs.
+#include <cstddef>
+
+#include "engine/aligned_vector.hpp"
+#include "engine/grain_store.hpp"
+
+namespace plugflow {
+
+struct GrainRecords {
+  AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;
+  std::size_t n = 0;          // grains the records were written for
+  bool valid = false;         // they hold the store's state (or the state the store is behind)
+  bool store_behind = false;  // the store's x, v, w are older than the records
+
+  // The records hold the state of a store of n grains.
+  bool current_for(std::size_t grains) const { return valid && n == grains; }
+  // Copies the records into the store's x, v, w (only when it is behind).
+  void write_back(GrainStore& g);
+  // Frees the buffers (they are packed again from the store on the next
+  // evaluation); the store must not be behind.
+  void release();
+  std::size_t bytes() const;
+};
+
+}  // namespace plugflow
