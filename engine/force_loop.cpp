@@ -160,8 +160,10 @@ class Kernel {
       throw std::logic_error("compute_forces: the store is behind its records (GrainRecords::write_back first)");
     const std::size_t record_doubles = simd8::kRecord * n + 1;  // gather3 reads one double past the last record
     for (AlignedVector<double>* v : {&rec.pos3, &rec.vel3, &rec.rot3}) v->resize(record_doubles);
-    if constexpr (kFused)
+    if constexpr (kFused) {
       for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
+      rec.built.resize(groups);
+    }
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
@@ -278,10 +280,27 @@ class Kernel {
       c[l] = r[2];
     }
   }
-  // Group G's records from the store.
+  // Group G's records from the store (and, for the fused step, its build
+  // reference from the store and the list's flow).
   void pack_records(std::size_t G) {
     const GrainStore& g = g_;
     const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
+    if constexpr (kFused) {
+      BuildReference& b = rec_.built[G];
+      const FlowReference& flow = list_.flow;
+      for (std::size_t l = 0; l < simd8::kLanes; ++l) {
+        const bool in = l < valid;  // lanes past the end: 0, as the arrays' lanes() gave them
+        b.x[l] = in ? g.x_built[i0 + l] : 0.0;
+        b.y[l] = in ? g.y_built[i0 + l] : 0.0;
+        b.z[l] = in ? g.z_built[i0 + l] : 0.0;
+        b.vx[l] = in ? flow.grain_vx[i0 + l] : 0.0f;
+        b.vy[l] = in ? flow.grain_vy[i0 + l] : 0.0f;
+        b.vz[l] = in ? flow.grain_vz[i0 + l] : 0.0f;
+        b.ax[l] = in ? flow.grain_ax[i0 + l] : 0.0f;
+        b.ay[l] = in ? flow.grain_ay[i0 + l] : 0.0f;
+        b.az[l] = in ? flow.grain_az[i0 + l] : 0.0f;
+      }
+    }
     put_records(rec_.pos3.data(), i0, valid, lanes(g.x.data(), i0, valid, 0.0), lanes(g.y.data(), i0, valid, 0.0),
                 lanes(g.z.data(), i0, valid, 0.0));
     put_records(rec_.vel3.data(), i0, valid, lanes(g.vx.data(), i0, valid, 0.0),
@@ -679,18 +698,17 @@ class Kernel {
         put_records(rec_.next_pos3.data(), i0, valid, x1, y1, z1);
         put_records(rec_.next_vel3.data(), i0, valid, nvx, nvy, nvz);
         put_records(rec_.next_rot3.data(), i0, valid, nwx, nwy, nwz);
-        const V dx = x1 - lanes(g.x_built.data(), i0, valid, 0.0), dy = y1 - lanes(g.y_built.data(), i0, valid, 0.0),
-                dz = z1 - lanes(g.z_built.data(), i0, valid, 0.0);
+        const BuildReference& built = rec_.built[G];
+        const V dx = x1 - simd8::load(built.x), dy = y1 - simd8::load(built.y), dz = z1 - simd8::load(built.z);
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
         const V mx = x1 - xi, my = y1 - yi, mz = z1 - zi;  // exact: x1 and xi are close
         t.max_drift_sq = simd8::max(t.max_drift_sq, mx * mx + my * my + mz * mz);
         // Against the list's mean flow (FlowReference; frozen grains too:
         // they stay where they were built, and V need not vanish there).
-        const FlowReference& flow = list.flow;
-        const V ux = lanes(flow.grain_vx.data(), i0, valid), uy = lanes(flow.grain_vy.data(), i0, valid),
-                uz = lanes(flow.grain_vz.data(), i0, valid);
-        const V ax = lanes(flow.grain_ax.data(), i0, valid), ay = lanes(flow.grain_ay.data(), i0, valid),
-                az = lanes(flow.grain_az.data(), i0, valid);
+        const V ux = simd8::load_widened(built.vx), uy = simd8::load_widened(built.vy),
+                uz = simd8::load_widened(built.vz);
+        const V ax = simd8::load_widened(built.ax), ay = simd8::load_widened(built.ay),
+                az = simd8::load_widened(built.az);
         t.max_shift_off_sq = simd8::max(
             t.max_shift_off_sq, FlowReference::off_sq(dx, dy, dz, ux, uy, uz, ax, ay, az, shift_cv_, shift_ca_));
         t.max_drift_off_sq = simd8::max(

@@ -34,6 +34,7 @@ void GrainRecords::release() {
   if (store_behind) throw std::logic_error("GrainRecords::release: the store is behind its records");
   for (AlignedVector<double>* v : {&pos3, &vel3, &rot3, &next_pos3, &next_vel3, &next_rot3})
     AlignedVector<double>().swap(*v);
+  AlignedVector<BuildReference>().swap(built);
   valid = false;
 }
 
@@ -41,7 +42,7 @@ std::size_t GrainRecords::bytes() const {
   std::size_t b = 0;
   for (const AlignedVector<double>* v : {&pos3, &vel3, &rot3, &next_pos3, &next_vel3, &next_rot3})
     b += v->capacity() * sizeof(double);
-  return b;
+  return b + built.capacity() * sizeof(BuildReference);
 }
 
 }  // namespace plugflow

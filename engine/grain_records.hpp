@@ -20,8 +20,20 @@
 
 namespace plugflow {
 
+// What the fused step's list bounds compare each grain's drift with, for
+// the 8 grains of a group in one block of 384 B: their positions at the
+// list build (GrainStore::x_built) and the list's mean flow at them
+// (FlowReference::grain_vx ... grain_az). One stream instead of nine
+// arrays: on the 125000-grain slab the nine cost 13 to 15% of the step,
+// far more than their 48 B per grain (bench/README.md, session 14).
+struct alignas(64) BuildReference {
+  double x[8], y[8], z[8];
+  float vx[8], vy[8], vz[8], ax[8], ay[8], az[8];
+};
+
 struct GrainRecords {
   AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;
+  AlignedVector<BuildReference> built;  // per group; packed with the records when they are not current
   std::size_t n = 0;          // grains the records were written for
   bool valid = false;         // they hold the store's state (or the state the store is behind)
   bool store_behind = false;  // the store's x, v, w are older than the records
