@@ -78,7 +78,7 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // grain, nearest first (NeighbourList), in four passes over the slot rows
 // (row k: the k-th slot of each of the 8 grains):
 //  1. every row: the geometry, from its own grain i to the partner j
-//     (the 8 partners' position records, ForceScratch::pos3). Rows where no lane touches,
+//     (the 8 partners' position records, GrainRecords::pos3). Rows where no lane touches,
 //     none is in the cohesive reach and none holds history stop here; the
 //     others keep dx, dy, dz, r^2 in a per-thread L1 buffer (ContactRow).
 //     Rows that held history are kept without those tests (a branch on
@@ -107,9 +107,10 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // part over the trapezoid halves that meet at this evaluation (pass 4; the
 // sum over grains of F_part,i . dx_i equals the sum over pairs of F_part .
 // (dx_i - dx_j)), the closing half kick and, with ForceRequest::drift_next,
-// the next step's opening kick and drift, into the store in place (other
-// groups read the partners' old state from the records, ForceScratch::pos3,
-// and the fused step writes the next records beside). No
+// the next step's opening kick and drift. The group's own grains and its
+// partners come from the records (GrainRecords); the fused step writes
+// the next records only (the store stays behind them), any other
+// evaluation the store's x, v and w. No
 // group waits for another: the threads take contiguous shares of the
 // blocks of groups (each core keeps its share in cache), sized by the time
 // each took on the last calls (WorkSplit: the base's blocks cost more);
@@ -321,7 +322,7 @@ class Kernel {
   double contact_height(std::uint32_t i, std::uint32_t j) const {
     const GrainStore& g = g_;
     const std::uint32_t a = g.id[i] < g.id[j] ? i : j, b = a == i ? j : i;
-    const double* pa = rec_.pos3.data() + simd8::kRecord * a;  // the store may hold the next step already
+    const double* pa = rec_.pos3.data() + simd8::kRecord * a;  // the records: the store may be behind them
     const double* pb = rec_.pos3.data() + simd8::kRecord * b;
     const double dx = box_.image_near_x(pa[0] - pb[0]), dy = box_.image_near_y(pa[1] - pb[1]), dz = pa[2] - pb[2];
     const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
@@ -718,7 +719,7 @@ class Kernel {
         put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
         put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
       }
-    } else {
+    } else {  // no kick: the store gets the state it was evaluated at (the records')
       put3(g.vx, g.vy, g.vz, i0, valid, vxi, vyi, vzi);
       put3(g.wx, g.wy, g.wz, i0, valid, wxi, wyi, wzi);
     }
