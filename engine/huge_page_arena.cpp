@@ -206,11 +206,15 @@ Usage usage() {
   std::lock_guard<std::mutex> lock(a.mutex);
   Usage u{a.reserved, a.in_use, a.allocations, a.collapses == 1, 0};
 #if PLUGFLOW_HUGE_PAGES_AVAILABLE
-  std::vector<unsigned char> present;
+  // In pieces of 4096 pages, so that asking allocates nothing (the
+  // no-allocation test asks between its counts).
+  unsigned char present[4096];
   for (const auto& [start, stop] : a.chunks) {
-    present.resize((stop - start) / kSmallPage);
-    if (mincore(reinterpret_cast<void*>(start), stop - start, present.data()) != 0) continue;
-    for (unsigned char p : present) u.resident += (p & 1) ? kSmallPage : 0;
+    for (std::uintptr_t at = start; at < stop; at += sizeof present * kSmallPage) {
+      const std::uintptr_t length = std::min<std::uintptr_t>(stop - at, sizeof present * kSmallPage);
+      if (mincore(reinterpret_cast<void*>(at), length, present) != 0) continue;
+      for (std::uintptr_t k = 0; k < length / kSmallPage; ++k) u.resident += (present[k] & 1) ? kSmallPage : 0;
+    }
   }
 #endif
   return u;
