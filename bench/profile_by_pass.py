@@ -22,27 +22,28 @@ import subprocess
 import sys
 
 
+# Where each part of Kernel::group begins: a line of force_loop.cpp that
+# starts with this text (the pass comments), and the part's name.
+PART_STARTS = [
+    ("void group(std::size_t G", "group set-up (own lanes, pointers)"),
+    ("// Pass 1, every slot row", "pass 1 (geometry)"),
+    ("// Pass 2:", "pass 2 (normal and tangential law)"),
+    ("// Pass 3, in slot order", "pass 3 (Coulomb bound, history, sums)"),
+    ("// Per grain: gravity, force and torque", "per grain, before pass 4"),
+    ("// Pass 4:", "pass 4 (budget works)"),
+    ("// The budget's pending half", "per grain (kick, drift, records, list bounds)"),
+    ("GrainStore& g_;", "force_loop.cpp outside group()"),
+]
+
+
 def pass_ranges(source):
     """(first line, name) of each part of Kernel::group, in order."""
     marks = []
     for number, line in enumerate(open(source), start=1):
         text = line.strip()
-        if text.startswith("void group(std::size_t G"):
-            marks.append((number, "group set-up (own lanes, pointers)"))
-        elif re.match(r"// Pass 1, every slot row", text):
-            marks.append((number, "pass 1 (geometry)"))
-        elif re.match(r"// Pass 2:", text):
-            marks.append((number, "pass 2 (normal and tangential law)"))
-        elif re.match(r"// Pass 3, in slot order", text):
-            marks.append((number, "pass 3 (Coulomb bound, history, sums)"))
-        elif re.match(r"// Per grain: gravity, force and torque", text):
-            marks.append((number, "per grain, before pass 4"))
-        elif re.match(r"// Pass 4:", text):
-            marks.append((number, "pass 4 (budget works)"))
-        elif re.match(r"// The budget's pending half", text):
-            marks.append((number, "per grain (kick, drift, records, list bounds)"))
-        elif text.startswith("GrainStore& g_;"):
-            marks.append((number, "force_loop.cpp outside group()"))
+        for start, name in PART_STARTS:
+            if text.startswith(start):
+                marks.append((number, name))
     return marks
 
 
@@ -60,7 +61,7 @@ def main():
     data, binary = sys.argv[1], os.path.realpath(sys.argv[2])
     root = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
     marks = pass_ranges(os.path.join(root, "engine", "force_loop.cpp"))
-    if len(marks) < 8:
+    if len(marks) != len(PART_STARTS):
         sys.exit("profile_by_pass.py: the pass comments of engine/force_loop.cpp were not all found")
     group_first, group_last = marks[0][0], marks[-1][0]
     # The binary's text mapping: runtime address = load base + (vaddr - offset).
