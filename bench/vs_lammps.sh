@@ -83,6 +83,7 @@ print('%.10g' % (o['kinetic_translational']['value'][-1] + o['kinetic_rotational
   done
 done
 median() { tr ' ' '\n' | grep -v '^$' | sort -g | awk '{a[NR]=$1} END{print (NR%2)?a[(NR+1)/2]:(a[NR/2]+a[NR/2+1])/2}'; }
+fastest() { tr ' ' '\n' | grep -v '^$' | sort -g | head -1; }
 spread() { tr ' ' '\n' | grep -v '^$' | sort -g | awk '{a[NR]=$1} END{printf "%.3g-%.3g", a[1], a[NR]}'; }
 out="$root/bench/results/vs_lammps_$name.txt"
 mkdir -p "$root/bench/results"
@@ -103,7 +104,10 @@ mkdir -p "$root/bench/results"
   for threads in 1 2; do
     ratio=$(calc "${rate_of[plugflow_$threads]} / ${rate_of[lammps_$threads]}")
     dke=$(calc "200 * (${ke_pf[$threads]} - ${ke_lmp[$threads]}) / (${ke_pf[$threads]} + ${ke_lmp[$threads]})")
-    printf "# %d thread(s)/rank(s): plugflow / LAMMPS = %.3f  | final KE plugflow %s, LAMMPS %s (%+.2f%%)\n" "$threads" "$ratio" \
+    # Best against best as well: the other tenants only ever slow a run,
+    # so each code's fastest loop is the least disturbed.
+    best=$(calc "$(echo "${loop[lammps_$threads]}" | fastest) / $(echo "${loop[plugflow_$threads]}" | fastest)")
+    printf "# %d thread(s)/rank(s): plugflow / LAMMPS = %.3f (best / best %.3f)  | final KE plugflow %s, LAMMPS %s (%+.2f%%)\n" "$threads" "$ratio" "$best" \
       "${ke_pf[$threads]}" "${ke_lmp[$threads]}" "$dke"
   done
   printf "# 2 vs 1 thread(s): plugflow %.2fx, LAMMPS %.2fx\n" "$(calc "${rate_of[plugflow_2]} / ${rate_of[plugflow_1]}")" \
