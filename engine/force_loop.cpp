@@ -157,14 +157,26 @@ class Kernel {
     // else they are packed from the store, which must then be up to date.
     GrainRecords& rec = rec_;
     const bool records_current = req_.records && req_.moved >= 0.0 && rec.current_for(n);
-    if (!records_current && rec.store_behind)
+    if (!records_current && (rec.store_behind || g_.kinematics_released()))
       throw std::logic_error("compute_forces: the store is behind its records (GrainRecords::write_back first)");
     const std::size_t record_doubles = simd8::kRecord * n + 1;  // gather3 reads one double past the last record
     for (AlignedVector<double>* v : {&rec.pos3, &rec.vel3, &rec.rot3}) v->resize(record_doubles);
+    // One copy of the state at a time (grain_records.hpp): the fused step
+    // releases the store's f and t (nothing reads them before an evaluation
+    // that is not fused writes them) and, once the records are packed, its
+    // x, v and w; any other evaluation writes the store and needs neither
+    // the next records nor the build reference.
     if constexpr (kFused) {
-      for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
+      if (!records_current) g_.release_forces();
       rec.built.resize(groups);
+    } else {
+      if (records_current) rec.release_next();
+      g_.restore_motion();
     }
+    auto size_next = [&] {
+      for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
+    };
+    if (kFused && records_current) size_next();  // a no-op: the last fused step left them
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
@@ -184,6 +196,13 @@ class Kernel {
       if (!records_current) {  // every thread reads every other's: a barrier at the end
 #pragma omp for schedule(static)
         for (std::size_t G = 0; G < groups; ++G) pack_records(G);
+        if constexpr (kFused) {
+#pragma omp single
+          {
+            g_.release_kinematics();
+            size_next();
+          }
+        }
       }
       const int me = omp_get_thread_num();
       ContactRow* rows = scratch_.rows[me].data();

@@ -10,6 +10,8 @@ namespace plugflow {
 void GrainRecords::write_back(GrainStore& g) {
   if (!store_behind) return;
   if (!current_for(g.size())) throw std::logic_error("GrainRecords::write_back: the records are not of this store");
+  release_next();  // before the store takes its x to t again: the peak stays one copy of the state
+  g.restore_motion();
   const double* p = pos3.data();
   const double* v = vel3.data();
   const double* w = rot3.data();
@@ -28,13 +30,18 @@ void GrainRecords::write_back(GrainStore& g) {
     g.wz[i] = w[r + 2];
   }
   store_behind = false;
+  valid = false;  // the build reference is gone
+}
+
+void GrainRecords::release_next() {
+  for (AlignedVector<double>* v : {&next_pos3, &next_vel3, &next_rot3}) AlignedVector<double>().swap(*v);
+  AlignedVector<BuildReference>().swap(built);
 }
 
 void GrainRecords::release() {
   if (store_behind) throw std::logic_error("GrainRecords::release: the store is behind its records");
-  for (AlignedVector<double>* v : {&pos3, &vel3, &rot3, &next_pos3, &next_vel3, &next_rot3})
-    AlignedVector<double>().swap(*v);
-  AlignedVector<BuildReference>().swap(built);
+  for (AlignedVector<double>* v : {&pos3, &vel3, &rot3}) AlignedVector<double>().swap(*v);
+  release_next();
   valid = false;
 }
 

@@ -13,6 +13,17 @@
 // that is not fused writes it itself. Owned by the Simulation beside its
 // store, so that a copy of a simulation between two fused steps carries
 // its state, and two simulations stepped in turn keep theirs.
+//
+// The state is held twice at no time, so that the peak is that of one
+// copy and the records (bench/README.md, session 15):
+//   - the fused step holds the records, current and next, and the build
+//     reference; the store's x, v, w, f and t are released
+//     (GrainStore::release_kinematics, release_forces), once the first
+//     fused step of a run of them has packed the records;
+//   - an evaluation that is not fused holds the current records and the
+//     store's x to t (it writes them); the next records and the build
+//     reference are released, and packed again by the next fused step;
+//   - write_back() does the same before it copies.
 #include <cstddef>
 
 #include "engine/aligned_vector.hpp"
@@ -40,8 +51,13 @@ struct GrainRecords {
 
   // The records hold the state of a store of n grains.
   bool current_for(std::size_t grains) const { return valid && n == grains; }
-  // Copies the records into the store's x, v, w (only when it is behind).
+  // Copies the records into the store's x, v, w (only when it is behind;
+  // GrainStore::restore_motion first); the records are then no longer
+  // current (the next evaluation packs them from the store).
   void write_back(GrainStore& g);
+  // Frees the next records and the build reference (an evaluation that
+  // is not fused needs neither).
+  void release_next();
   // Frees the buffers (they are packed again from the store on the next
   // evaluation); the store must not be behind.
   void release();

@@ -8,6 +8,23 @@ std::size_t GrainStore::mobile_count() const {
   return static_cast<std::size_t>(std::count(frozen.begin(), frozen.end(), std::uint8_t{0}));
 }
 
+namespace {
+template <class... Arrays>
+void release_all(Arrays&... a) {
+  (AlignedVector<double>().swap(a), ...);
+}
+}  // namespace
+
+void GrainStore::release_kinematics() { release_all(x, y, z, vx, vy, vz, wx, wy, wz); }
+
+void GrainStore::release_forces() { release_all(fx, fy, fz, tx, ty, tz); }
+
+void GrainStore::restore_motion() {
+  const std::size_t n = size();
+  for (AlignedVector<double>* a : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz})
+    if (a->size() != n) a->resize(n);
+}
+
 void GrainStore::resize(std::size_t n) {
   for_each_field([n](std::string_view, auto& field) { field.resize(n); });
 }

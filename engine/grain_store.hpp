@@ -47,6 +47,16 @@ struct GrainStore {
     visit("id", id); visit("type", type); visit("frozen", frozen);
   }
 
+  // While the fused step keeps the state in GrainRecords, the kinematics
+  // (x, v, w) and the last evaluation's forces (f, t) are released: 120 B
+  // per grain that nothing reads there (grain_records.hpp says when). They
+  // are sized again, to zeros, before anything reads or writes them.
+  void release_kinematics();  // x, y, z, vx ... wz
+  void release_forces();      // fx ... tz
+  void restore_motion();      // both, to size()
+  bool kinematics_released() const { return x.size() != size(); }
+  bool forces_released() const { return fx.size() != size(); }
+
   void resize(std::size_t n);
   // Every field's capacity down to its size: grains added one at a time
   // leave up to twice the memory they need (Simulation::setup calls it).

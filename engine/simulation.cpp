@@ -27,6 +27,7 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
   r.virial = virial;
   r.ended = settings.log_contacts ? &ended_contacts : nullptr;
   r.cohesive_contacts = settings.cohesive_contacts;
+  r.records = &records;  // else the kernel packs its own, which stay allocated beside these until a rebuild
   return r;
 }
 
@@ -123,7 +124,6 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   r.drift_next = drift_next;
   r.skin = settings.skin;
   r.moved = moved_far || !drift_pending ? -1.0 : 0.0;  // kick_and_drift's motion is not counted
-  r.records = &records;
   const EnergyTally tally = compute_forces(grains, list, box, params, r);
   ahead_ = drift_next;
   ahead_expired_ = drift_next && list_expired({tally.beyond_skin, tally.max_shift_off});
