@@ -2,6 +2,7 @@ add_library(plugflow_engine
   grain_store.cpp
   huge_page_arena.cpp
   neighbour_list.cpp
+  history_pool.cpp
   flow_reference.cpp
   contact_history.cpp
   force_loop.cpp

@@ -33,6 +33,7 @@ struct ContactRow {
   V ft0, ft1, ft2;                           // pass 3: the tangential force
   M counted;                                 // pass 2, with kMeasure: the lanes that touch and speak
   std::size_t k;                             // the row (slot depth) in its group
+  bool holds;                                // pass 2: some lane touches (the row keeps a history block)
 };
 
 // Per-call buffers kept between calls, so that a step allocates nothing.
@@ -187,6 +188,7 @@ class Kernel {
 #pragma omp single
       {
         scratch_.split.prepare(omp_get_num_threads(), blocks);  // the team as it is (then a barrier)
+        list_.history_blocks.ensure_threads(omp_get_num_threads());  // a run of fresh blocks per thread
         scratch_.claims.reset(scratch_.split, omp_get_num_threads());
         if (scratch_.rows.size() < static_cast<std::size_t>(omp_get_num_threads()))
           scratch_.rows.resize(omp_get_num_threads());
@@ -445,9 +447,8 @@ class Kernel {
     const double* __restrict rot3 = rec_.rot3.data();
     const std::uint32_t* __restrict pj = list.neighbour.data();
     const double* __restrict pmeff = list.meff.data();
-    double* __restrict hux = list.ux.data();
-    double* __restrict huy = list.uy.data();
-    double* __restrict huz = list.uz.data();
+    HistoryPool& history = list.history_blocks;
+    HistoryBlock* __restrict blocks = history.blocks();  // (a take never moves them)
     std::uint8_t* __restrict pflags = list.flags.data();
 
     V xi, yi, zi, vxi, vyi, vzi, wxi, wyi, wzi;
@@ -472,6 +473,7 @@ class Kernel {
     const PeriodicAxis along_x(box_.lx), along_y(box_.ly);
     const double travel = list.travel;
     double* __restrict clear_until = list.clear_until.data() + base / simd8::kLanes;  // this group's rows
+    std::uint32_t* __restrict history_row = list.history_row.data() + base / simd8::kLanes;
     for (std::size_t k = 0; k < deep; ++k) {
       if (travel < clear_until[k]) {  // nothing can have come within reach since the row's last look
         ++t.rows_skipped;
@@ -498,9 +500,10 @@ class Kernel {
       std::uint64_t flag_bytes;
       std::memcpy(&flag_bytes, pflags + s0, sizeof flag_bytes);
       if (flag_bytes & kHeldInEveryByte) {
-        __builtin_prefetch(hux + s0);
-        __builtin_prefetch(huy + s0);
-        __builtin_prefetch(huz + s0);
+        const HistoryBlock* h = blocks + history_row[k];
+        __builtin_prefetch(h->u[0]);
+        __builtin_prefetch(h->u[1]);
+        __builtin_prefetch(h->u[2]);
         ++full;
         continue;
       }
@@ -574,8 +577,9 @@ class Kernel {
       }
       const V vt0 = vx - vn * nx - (sy * nz - sz * ny), vt1 = vy - vn * ny - (sz * nx - sx * nz),
               vt2 = vz - vn * nz - (sx * ny - sy * nx);
-      const auto trial = tangential.template stick<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, dt, simd8::load(hux + s0),
-                                                             simd8::load(huy + s0), simd8::load(huz + s0));
+      const HistoryBlock& h = blocks[history_row[k]];  // block 0 (zeros) where no lane held
+      const auto trial = tangential.template stick<kAdvance>(nx, ny, nz, vt0, vt1, vt2, meff, dt, simd8::load(h.u[0]),
+                                                             simd8::load(h.u[1]), simd8::load(h.u[2]));
       // Lanes that do not touch get u = 0 and f_t = 0, here rather than
       // after the Coulomb bound: a zero trial force does not slide.
       contact.trial.u0 = touching ? trial.u0 : V{};
@@ -592,6 +596,7 @@ class Kernel {
       }
       const M next_flags = touching ? flags | NeighbourList::kHeld : flags & ~std::int64_t{NeighbourList::kHeld};
       simd8::store(pflags + s0, simd8::narrow(next_flags));
+      contact.holds = simd8::any(touching);
       contact.f_spring = f_spring;
       contact.f_damp = f_damp;
       if constexpr (Cohesion::enabled) contact.f_coh = f_coh;
@@ -610,7 +615,6 @@ class Kernel {
     for (std::size_t q = 0; q < full; ++q) {
       ContactRow& row = rows[q];
       using simd8::fma;
-      const std::size_t s0 = base + row.k * simd8::kLanes;
       V u0, u1, u2, ft0, ft1, ft2;
       laws::TangentialTrial<V> trial = row.trial;
       if constexpr (!kDamped) {  // as stick's trial force, bit for bit (-0 where u = 0 adds as +0 to the sums)
@@ -620,9 +624,20 @@ class Kernel {
       }
       const V fn = Cohesion::enabled ? row.f_spring + row.f_damp + row.f_coh : row.f_spring + row.f_damp;
       tangential.slide(trial, tangential.mu * simd8::abs(fn), u0, u1, u2, ft0, ft1, ft2);  // mu |F_N|
-      simd8::store(hux + s0, u0);
-      simd8::store(huy + s0, u1);
-      simd8::store(huz + s0, u2);
+      // The history: a row takes a block when it first holds and keeps it,
+      // with zeros where no lane touches, until the list is compacted
+      // (NeighbourList::compact_history), reordered or rebuilt. Giving it
+      // back at once made a row whose one contact flickers take and give
+      // again and again (5% of the step on chute_20000, bench/README.md,
+      // session 15).
+      std::uint32_t& block = history_row[row.k];
+      if (row.holds && block == HistoryPool::kZero) block = history.take(omp_get_thread_num());
+      if (block != HistoryPool::kZero) {
+        HistoryBlock& h = blocks[block];
+        simd8::store(h.u[0], u0);
+        simd8::store(h.u[1], u1);
+        simd8::store(h.u[2], u2);
+      }
       row.ft0 = ft0;
       row.ft1 = ft1;
       row.ft2 = ft2;

@@ -29,6 +29,10 @@ void GrainStore::resize(std::size_t n) {
   for_each_field([n](std::string_view, auto& field) { field.resize(n); });
 }
 
+void GrainStore::reserve(std::size_t n) {
+  for_each_field([n](std::string_view, auto& field) { field.reserve(n); });
+}
+
 void GrainStore::shrink_to_fit() {
   for_each_field([](std::string_view, auto& field) { field.shrink_to_fit(); });
 }

@@ -58,6 +58,10 @@ struct GrainStore {
   bool forces_released() const { return fx.size() != size(); }
 
   void resize(std::size_t n);
+  // Room for n grains in every field, so that n calls of add() allocate
+  // once (each field would otherwise grow by doubling: up to three times
+  // the store's final size at the peak of a large file's import).
+  void reserve(std::size_t n);
   // Every field's capacity down to its size: grains added one at a time
   // leave up to twice the memory they need (Simulation::setup calls it).
   void shrink_to_fit();

@@ -72,7 +72,7 @@ MemoryCensus memory_census(const Simulation& sim) {
   const NeighbourList& l = sim.list;
   const std::size_t slots = bytes_of(l.neighbour) + bytes_of(l.flags) + bytes_of(l.count) + bytes_of(l.meff) +
                             bytes_of(l.group_offset) + bytes_of(l.clear_until);
-  const std::size_t history = bytes_of(l.ux) + bytes_of(l.uy) + bytes_of(l.uz);
+  const std::size_t history = l.history_blocks.bytes() + bytes_of(l.history_row);
   const std::size_t begins = bytes_of(l.begin_step) + bytes_of(l.begin_height);
   const FlowReference& f = l.flow;
   const std::size_t flow = bytes_of(f.grain_vx) + bytes_of(f.grain_vy) + bytes_of(f.grain_vz) + bytes_of(f.grain_ax) +

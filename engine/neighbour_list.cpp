@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <numeric>
 #include <stdexcept>
 #include <type_traits>
@@ -200,9 +201,8 @@ void NeighbourList::free_slots() {
   slots_before_ = padded_slot_count();
   AlignedVector<std::uint32_t>().swap(neighbour);
   AlignedVector<double>().swap(meff);
-  AlignedVector<double>().swap(ux);
-  AlignedVector<double>().swap(uy);
-  AlignedVector<double>().swap(uz);
+  AlignedVector<std::uint32_t>().swap(history_row);
+  history_blocks.release();
   AlignedVector<std::uint8_t>().swap(flags);
   AlignedVector<double>().swap(clear_until);
   std::vector<std::int64_t>().swap(begin_step);
@@ -354,9 +354,9 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
     }
   }
   found = Found{};  // ...then the history, in the search's memory
-  ux.assign(slots, 0.0);
-  uy.assign(slots, 0.0);
-  uz.assign(slots, 0.0);
+  const std::size_t rows = slots / kGroupSize;
+  history_row.assign(rows, HistoryPool::kZero);
+  history_blocks.reset(rows, omp_get_max_threads());
   if (track_begins) {
     begin_step.assign(slots, -1);
     begin_height.assign(slots, 0.0);
@@ -364,19 +364,36 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
     std::vector<std::int64_t>().swap(begin_step);
     std::vector<double>().swap(begin_height);
   }
-  // Each record's two slots (one against a frozen grain) take its history.
+  // Each record's two slots (one against a frozen grain) take its history:
+  // first the flags and the begins, then a block for each row where some
+  // lane holds (in row order), then the values (sign: +1 on the smaller
+  // id's slot).
   const ContactRecords& records = history.records();
-  auto put = [&](std::size_t s, const ContactRecord& rec, double sign) {  // sign: +1 on the smaller id's slot
-    ux[s] = sign * rec.ux;
-    uy[s] = sign * rec.uy;
-    uz[s] = sign * rec.uz;
-    if (ux[s] != 0.0 || uy[s] != 0.0 || uz[s] != 0.0) flags[s] |= kHeld;
+  auto put_flags = [&](std::size_t s, const ContactRecord& rec, double) {
+    if (rec.ux != 0.0 || rec.uy != 0.0 || rec.uz != 0.0) flags[s] |= kHeld;
     if (flags[s] & kSpeaks) {  // every record is a contact in progress
       flags[s] |= kEngaged;
       if (track_begins) {
         begin_step[s] = rec.begin_step;
         begin_height[s] = rec.begin_height;
       }
+    }
+  };
+  auto put_values = [&](std::size_t s, const ContactRecord& rec, double sign) {
+    HistoryBlock& b = history_blocks.block(history_row[s / kGroupSize]);
+    if (!(flags[s] & kHeld)) return;  // u = 0: the row may have no block
+    const std::size_t lane = s % kGroupSize;
+    b.u[0][lane] = sign * rec.ux;
+    b.u[1][lane] = sign * rec.uy;
+    b.u[2][lane] = sign * rec.uz;
+  };
+  auto take_blocks = [&] {  // (a row beyond takes its block when it first holds, and compaction puts it in order)
+    for (std::size_t r = 0; r < rows; ++r) {
+      std::uint64_t row_flags;
+      std::memcpy(&row_flags, flags.data() + r * kGroupSize, sizeof row_flags);
+      if (!(row_flags & (0x0101010101010101ull * kHeld))) continue;
+      history_row[r] = history_blocks.take(0);
+      std::memset(&history_blocks.block(history_row[r]), 0, sizeof(HistoryBlock));
     }
   };
   if (const IdRange ids = id_range(grains); ids.dense) {
@@ -393,14 +410,19 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
         if (neighbour[slot(i, k)] == j) return slot(i, k);
       return ~std::size_t{0};
     };
+    auto each = [&](auto&& put) {
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
-    for (std::size_t r = 0; r < records.size(); ++r) {
-      const ContactRecord& rec = records[r];
-      const std::uint32_t a = grain(rec.id_a), b = grain(rec.id_b);
-      if (a == kNone || b == kNone) continue;
-      if (const std::size_t s = slot_of(a, b); s != ~std::size_t{0}) put(s, rec, 1.0);
-      if (const std::size_t s = slot_of(b, a); s != ~std::size_t{0}) put(s, rec, -1.0);
-    }
+      for (std::size_t r = 0; r < records.size(); ++r) {
+        const ContactRecord& rec = records[r];
+        const std::uint32_t a = grain(rec.id_a), b = grain(rec.id_b);
+        if (a == kNone || b == kNone) continue;
+        if (const std::size_t s = slot_of(a, b); s != ~std::size_t{0}) put(s, rec, 1.0);
+        if (const std::size_t s = slot_of(b, a); s != ~std::size_t{0}) put(s, rec, -1.0);
+      }
+    };
+    each(put_flags);
+    take_blocks();
+    each(put_values);
   } else {
     // Otherwise slot by slot: a pair's record is among the few of its smaller id.
     const ContactTable ordered = history.ordered() ? ContactTable{} : ContactTable(history.records());
@@ -414,14 +436,19 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
         if (sorted[r].id_b == id_b) return &sorted[r];
       return nullptr;
     };
+    auto each = [&](auto&& put) {
 #pragma omp parallel for schedule(dynamic, 32) if (n > parallel_threshold())
-    for (std::size_t G = 0; G < group_count; ++G)
-      for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i)
-        for (std::size_t k = 0; k < count[i]; ++k) {
-          const std::size_t s = slot(i, k);
-          const std::uint32_t j = neighbour[s];
-          if (const ContactRecord* rec = record_of(i, j)) put(s, *rec, grains.id[i] < grains.id[j] ? 1.0 : -1.0);
-        }
+      for (std::size_t G = 0; G < group_count; ++G)
+        for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i)
+          for (std::size_t k = 0; k < count[i]; ++k) {
+            const std::size_t s = slot(i, k);
+            const std::uint32_t j = neighbour[s];
+            if (const ContactRecord* rec = record_of(i, j)) put(s, *rec, grains.id[i] < grains.id[j] ? 1.0 : -1.0);
+          }
+    };
+    each(put_flags);
+    take_blocks();
+    each(put_values);
   }
   ++builds_;
   reordered_ = false;
@@ -484,30 +511,108 @@ std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& bo
   return order;
 }
 
-void NeighbourList::permute_slots(std::size_t i, const std::uint32_t* from) {
+void NeighbourList::permute_slots(std::size_t i, const std::uint32_t* from, double (*u)[kGroupSize]) {
   const std::size_t listed = count[i];
-  auto permute = [&](auto& field) {
-    using T = std::decay_t<decltype(field[0])>;
+  auto permute = [&](auto&& at) {
+    using T = std::decay_t<decltype(at(0))>;
     T held[64];  // a step allocates nothing (more slots than that: only with very unequal sizes)
     std::vector<T> spill;
     T* copy = listed <= 64 ? held : (spill.resize(listed), spill.data());
-    for (std::size_t k = 0; k < listed; ++k) copy[k] = field[slot(i, from[k])];
-    for (std::size_t k = 0; k < listed; ++k) field[slot(i, k)] = copy[k];
+    for (std::size_t k = 0; k < listed; ++k) copy[k] = at(from[k]);
+    for (std::size_t k = 0; k < listed; ++k) at(k) = copy[k];
   };
-  permute(neighbour);
-  permute(ux);
-  permute(uy);
-  permute(uz);
-  permute(flags);
-  if (!meff.empty()) permute(meff);
+  auto field = [&](auto& f) {
+    permute([&](std::size_t k) -> decltype(f[0])& { return f[slot(i, k)]; });
+  };
+  field(neighbour);
+  field(flags);
+  if (!meff.empty()) field(meff);
   if (track_begins) {
-    permute(begin_step);
-    permute(begin_height);
+    field(begin_step);
+    field(begin_height);
+  }
+  const std::size_t lane = i % kGroupSize;
+  for (std::size_t c = 0; c < 3; ++c) permute([&](std::size_t k) -> double& { return u[3 * k + c][lane]; });
+}
+
+void NeighbourList::get_group_history(std::size_t G, double (*u)[kGroupSize]) const {
+  const std::size_t row0 = group_offset[G] / kGroupSize;
+  for (std::size_t k = 0; k < depth(G); ++k) {
+    const HistoryBlock& b = history_blocks.block(history_row[row0 + k]);
+    for (std::size_t c = 0; c < 3; ++c) std::memcpy(u[3 * k + c], b.u[c], sizeof b.u[c]);
   }
 }
 
+void NeighbourList::put_group_history(std::size_t G, const double (*u)[kGroupSize], int thread) {
+  const std::size_t row0 = group_offset[G] / kGroupSize, rows = depth(G);
+  auto holds_any = [&](std::size_t k) {
+    std::uint64_t row_flags;
+    std::memcpy(&row_flags, flags.data() + (row0 + k) * kGroupSize, sizeof row_flags);
+    return (row_flags & (0x0101010101010101ull * kHeld)) != 0;
+  };
+  // The group's blocks go to its rows that hold, in row order; any left
+  // over are given back, any missing taken.
+  std::uint32_t spare[64];
+  std::vector<std::uint32_t> spill;
+  std::uint32_t* own = rows <= 64 ? spare : (spill.resize(rows), spill.data());
+  std::size_t owned = 0, used = 0;
+  for (std::size_t k = 0; k < rows; ++k)
+    if (history_row[row0 + k] != HistoryPool::kZero) own[owned++] = history_row[row0 + k];
+  for (std::size_t k = 0; k < rows; ++k) {
+    std::uint32_t& b = history_row[row0 + k];
+    if (!holds_any(k)) {
+      b = HistoryPool::kZero;
+      continue;
+    }
+    b = used < owned ? own[used++] : history_blocks.take(thread);
+    HistoryBlock& block = history_blocks.block(b);
+    for (std::size_t c = 0; c < 3; ++c) std::memcpy(block.u[c], u[3 * k + c], sizeof block.u[c]);
+  }
+  for (; used < owned; ++used) history_blocks.give(thread, own[used]);
+}
+
+void NeighbourList::compact_history() {
+  const std::size_t rows = history_row.size();
+  for (std::size_t r = 0; r < rows; ++r) {
+    std::uint64_t row_flags;
+    std::memcpy(&row_flags, flags.data() + r * kGroupSize, sizeof row_flags);
+    if (!(row_flags & (0x0101010101010101ull * kHeld))) history_row[r] = HistoryPool::kZero;  // u = 0 in every lane
+  }
+  history_blocks.compact(history_row.data(), rows);
+}
+
+void NeighbourList::set_history(std::size_t s, double ux, double uy, double uz) {
+  const std::size_t G = std::upper_bound(group_offset.begin(), group_offset.end(), s) - group_offset.begin() - 1;
+  std::vector<double> u(3 * depth(G) * kGroupSize);
+  auto* rows = reinterpret_cast<double (*)[kGroupSize]>(u.data());
+  get_group_history(G, rows);
+  const std::size_t k = (s - group_offset[G]) / kGroupSize, lane = s % kGroupSize;
+  rows[3 * k][lane] = ux;
+  rows[3 * k + 1][lane] = uy;
+  rows[3 * k + 2][lane] = uz;
+  if (ux != 0.0 || uy != 0.0 || uz != 0.0) flags[s] |= kHeld;
+  put_group_history(G, rows, 0);
+  history_blocks.settle();
+}
+
+// A group's history as permute_slots() wants it, on the stack where the
+// group is at most 64 deep (a step allocates nothing).
+class GroupHistory {
+ public:
+  double (*rows(std::size_t depth))[kGroupSize] {
+    if (depth <= 64) return on_stack_;
+    if (spill_.size() < 3 * depth * kGroupSize) spill_.resize(3 * depth * kGroupSize);
+    return reinterpret_cast<double (*)[kGroupSize]>(spill_.data());
+  }
+
+ private:
+  double on_stack_[3 * 64][kGroupSize];
+  std::vector<double> spill_;
+};
+
 void NeighbourList::reorder(const GrainStore& grains, const Box& box) {
   const std::size_t n = count.size();
+  history_blocks.ensure_threads(omp_get_max_threads());
 #pragma omp parallel if (n > parallel_threshold())
   {
     struct Key {
@@ -518,30 +623,39 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box) {
     std::uint32_t from_on_stack[64];
     std::vector<Key> key_spill;
     std::vector<std::uint32_t> from_spill;
+    GroupHistory history;
+    const int me = omp_get_thread_num();
 #pragma omp for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) {
-      const std::size_t listed = count[i];
-      if (listed < 2) continue;
-      if (listed > 64 && key_spill.size() < listed) {
-        key_spill.resize(listed);
-        from_spill.resize(listed);
+    for (std::size_t G = 0; G < groups(); ++G) {  // by groups: a group's lanes share its history blocks
+      double (*u)[kGroupSize] = history.rows(depth(G));
+      get_group_history(G, u);
+      for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
+        const std::size_t listed = count[i];
+        if (listed < 2) continue;
+        if (listed > 64 && key_spill.size() < listed) {
+          key_spill.resize(listed);
+          from_spill.resize(listed);
+        }
+        Key* keys = listed <= 64 ? keys_on_stack : key_spill.data();
+        std::uint32_t* from = listed <= 64 ? from_on_stack : from_spill.data();
+        for (std::size_t k = 0; k < listed; ++k) {
+          const std::uint32_t j = neighbour[slot(i, k)];
+          const double dx = near_image(grains.x[i] - grains.x[j], box.lx);
+          const double dy = near_image(grains.y[i] - grains.y[j], box.ly);
+          const double dz = grains.z[i] - grains.z[j];
+          keys[k] = {dx * dx + dy * dy + dz * dz, grains.id[j]};
+          from[k] = static_cast<std::uint32_t>(k);
+        }
+        std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
+          return keys[a].rsq != keys[b].rsq ? keys[a].rsq < keys[b].rsq : keys[a].id < keys[b].id;
+        });
+        permute_slots(i, from, u);
       }
-      Key* keys = listed <= 64 ? keys_on_stack : key_spill.data();
-      std::uint32_t* from = listed <= 64 ? from_on_stack : from_spill.data();
-      for (std::size_t k = 0; k < listed; ++k) {
-        const std::uint32_t j = neighbour[slot(i, k)];
-        const double dx = near_image(grains.x[i] - grains.x[j], box.lx);
-        const double dy = near_image(grains.y[i] - grains.y[j], box.ly);
-        const double dz = grains.z[i] - grains.z[j];
-        keys[k] = {dx * dx + dy * dy + dz * dz, grains.id[j]};
-        from[k] = static_cast<std::uint32_t>(k);
-      }
-      std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
-        return keys[a].rsq != keys[b].rsq ? keys[a].rsq < keys[b].rsq : keys[a].id < keys[b].id;
-      });
-      permute_slots(i, from);
+      put_group_history(G, u, me);
     }
   }
+  history_blocks.settle();
+  compact_history();
   forget_clearances();
   reordered_ = true;
 }
@@ -560,26 +674,35 @@ void NeighbourList::restore_order(const std::vector<std::uint32_t>& order) {
   std::vector<std::size_t> first(count.size() + 1, 0);  // grain i's partners: order[first[i] .. first[i + 1])
   for (std::size_t i = 0; i < count.size(); ++i) first[i + 1] = first[i] + count[i];
   bool mismatch = false;
+  history_blocks.ensure_threads(omp_get_max_threads());
 #pragma omp parallel if (count.size() > parallel_threshold())
   {
     std::vector<std::uint32_t> from;
+    GroupHistory history;
+    const int me = omp_get_thread_num();
     bool bad = false;
 #pragma omp for schedule(static)
-    for (std::size_t i = 0; i < count.size(); ++i) {
-      const auto listed = static_cast<std::uint32_t>(count[i]);
-      from.assign(listed, listed);
-      for (std::uint32_t k = 0; k < listed; ++k)  // a few slots: a scan each
-        for (std::uint32_t m = 0; m < listed; ++m)
-          if (neighbour[slot(i, m)] == order[first[i] + k]) from[k] = m;
-      if (std::count(from.begin(), from.end(), listed) != 0) bad = true;
-      if (bad) continue;
-      permute_slots(i, from.data());
+    for (std::size_t G = 0; G < groups(); ++G) {  // by groups: a group's lanes share its history blocks
+      double (*u)[kGroupSize] = history.rows(depth(G));
+      get_group_history(G, u);
+      for (std::size_t i = G * kGroupSize; i < std::min(count.size(), (G + 1) * kGroupSize); ++i) {
+        const auto listed = static_cast<std::uint32_t>(count[i]);
+        from.assign(listed, listed);
+        for (std::uint32_t k = 0; k < listed; ++k)  // a few slots: a scan each
+          for (std::uint32_t m = 0; m < listed; ++m)
+            if (neighbour[slot(i, m)] == order[first[i] + k]) from[k] = m;
+        if (std::count(from.begin(), from.end(), listed) != 0) bad = true;
+        if (bad) continue;
+        permute_slots(i, from.data(), u);
+      }
+      put_group_history(G, u, me);
     }
     if (bad) {
 #pragma omp atomic write
       mismatch = true;
     }
   }
+  history_blocks.settle();
   if (mismatch) throw std::invalid_argument("NeighbourList::restore_order: another list's order");
   forget_clearances();
   reordered_ = true;

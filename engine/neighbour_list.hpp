@@ -2,6 +2,7 @@
 // Cell list plus Verlet list with a skin, laid out for the force kernel
 // (see NeighbourList).
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -9,6 +10,7 @@
 #include "engine/contact_history.hpp"
 #include "engine/flow_reference.hpp"
 #include "engine/grain_store.hpp"
+#include "engine/history_pool.hpp"
 
 namespace plugflow {
 
@@ -51,12 +53,33 @@ class NeighbourList {
   AlignedVector<std::uint32_t> count;        // per grain: its real slots
   AlignedVector<std::uint32_t> neighbour;    // per slot: the partner's store index (padding: 0)
   AlignedVector<double> meff;                // per slot: effective mass (the mobile grain's if one is frozen); empty for one kind of grain
-  AlignedVector<double> ux, uy, uz;          // per slot: history u, oriented from this slot's grain
   AlignedVector<std::uint8_t> flags;         // per slot: kSpeaks | kEngaged | kPartnerFrozen | kHeld
   static constexpr std::uint8_t kSpeaks = 1;         // the pair's representative
   static constexpr std::uint8_t kEngaged = 2;        // in contact (on representatives)
   static constexpr std::uint8_t kPartnerFrozen = 4;
   static constexpr std::uint8_t kHeld = 8;           // u may be nonzero (touched at the last evaluation)
+  // The tangential history u of each slot, oriented from the slot's grain,
+  // by rows (the slots r * kGroupSize .. r * kGroupSize + 7): row r's
+  // block in history_blocks, HistoryPool::kZero (u = 0 in every lane)
+  // unless some lane of the row has kHeld.
+  AlignedVector<std::uint32_t> history_row;
+  HistoryPool history_blocks;
+  std::array<double, 3> history_of(std::size_t s) const {
+    const HistoryBlock& b = history_blocks.block(history_row[s / kGroupSize]);
+    const std::size_t lane = s % kGroupSize;
+    return {b.u[0][lane], b.u[1][lane], b.u[2][lane]};
+  }
+  // The history's blocks back in row order (HistoryPool::compact), and
+  // the blocks of rows where no lane holds any more given up: rows take
+  // their blocks one by one as they begin to hold, from runs of blocks per
+  // thread, so that over a list's life the history of neighbouring rows
+  // scatters (bench/README.md, session 15). Simulation::advance calls it
+  // every kCompactEvery steps and a reorder after its moves.
+  void compact_history();
+  static constexpr std::int64_t kCompactEvery = 64;
+  // Slot s's u and its kHeld flag as a build sets them (a nonzero u is
+  // held); by one thread, between evaluations (tests and tools).
+  void set_history(std::size_t s, double ux, double uy, double uz);
   // Per slot, on representatives, read and written only when a contact
   // begins or ends: -1 not in contact. Kept only with track_begins (the
   // contact log needs them; 16 B per slot otherwise spent for nothing).
@@ -159,8 +182,15 @@ class NeighbourList {
                         const ContactTable& history);
 
   // Grain i's slot k takes what its slot from[k] held, in every per-slot
-  // field (reorder, restore_order).
-  void permute_slots(std::size_t i, const std::uint32_t* from);
+  // field but the history (reorder, restore_order); `u` holds the
+  // history of grain i's group by rows, u[3 * k + c] the lanes of row k's
+  // component c (GroupHistory).
+  void permute_slots(std::size_t i, const std::uint32_t* from, double (*u)[kGroupSize]);
+  // Group G's history, row by row, to and from a buffer of 3 * depth(G)
+  // rows of 8 lanes; put() gives the group's rows blocks where some lane
+  // has kHeld (the rows' own first) and takes them where none has.
+  void get_group_history(std::size_t G, double (*u)[kGroupSize]) const;
+  void put_group_history(std::size_t G, const double (*u)[kGroupSize], int thread);
 
   // Slot s holds a contact: the pair's representative, engaged.
   bool holds(std::size_t s) const { return (flags[s] & kSpeaks) && (flags[s] & kEngaged); }
@@ -212,9 +242,10 @@ void NeighbourList::for_each_held(const GrainStore& grains, std::size_t first, s
       ContactRecord r;
       r.id_a = std::min(grains.id[i], grains.id[j]);
       r.id_b = std::max(grains.id[i], grains.id[j]);
-      r.ux = sign * ux[s];
-      r.uy = sign * uy[s];
-      r.uz = sign * uz[s];
+      const std::array<double, 3> u = history_of(s);
+      r.ux = sign * u[0];
+      r.uy = sign * u[1];
+      r.uz = sign * u[2];
       r.begin_step = track_begins ? begin_step[s] : -1;  // -1: in contact since an untracked step
       r.begin_height = track_begins ? begin_height[s] : 0.0;
       f(r);

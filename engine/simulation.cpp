@@ -125,6 +125,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   r.skin = settings.skin;
   r.moved = moved_far || !drift_pending ? -1.0 : 0.0;  // kick_and_drift's motion is not counted
   const EnergyTally tally = compute_forces(grains, list, box, params, r);
+  if (step % NeighbourList::kCompactEvery == 0) list.compact_history();
   ahead_ = drift_next;
   ahead_expired_ = drift_next && list_expired({tally.beyond_skin, tally.max_shift_off});
   check_health(tally);

@@ -455,6 +455,7 @@ LammpsData Reader::read(const std::vector<std::int32_t>& frozen_types, double ov
         fail(path_, data.box.lx < min_length ? x_line_ : y_line_, "box " + g17(data.box.lx) + " x " + g17(data.box.ly) +
                            " too small for the minimum image convention with grains of diameter " + g17(max_diameter) +
                            "; expected xhi - xlo and yhi - ylo >= " + g17(min_length));
+      g.reserve(g.size() + atoms_.size());
       for (const AtomLine& a : atoms_) {
         const double r = a.diameter / 2.0;
         const double mass = sphere_volume(r) * a.density;

@@ -25,15 +25,19 @@ std::size_t part(const MemoryCensus& c, const std::string& name) {
 TEST_CASE("memory census: the store, the list's slots and their history are counted from the arrays themselves") {
   Simulation sim = testing::falling_pile(300);
   sim.setup();
-  sim.advance();
+  while (sim.list.history_blocks.in_use() < 20 && sim.time() < 3.0) sim.advance();  // until it has landed
   const MemoryCensus c = memory_census(sim);
   const std::size_t n = sim.grains.size(), padded = sim.list.padded_slot_count();
   REQUIRE(padded > n);  // a pile with neighbours
   // 20 doubles per grain at least (positions ... mass), whatever the capacity slack.
   CHECK(part(c, "store") >= n * (20 * sizeof(double) + 2 * 4 + 8 + 4 + 1));
-  // Three doubles of tangential history per padded slot (capacity: at least that).
-  CHECK(part(c, "history") >= 3 * sizeof(double) * padded);
-  CHECK(part(c, "history") < 2 * 3 * sizeof(double) * padded);
+  // The history: a block of 8 lanes x 3 doubles for each row that holds
+  // some (and the zero block), 4 B per row for the row's block, and the
+  // free stack's touched part (at most a uint32 per block ever taken).
+  const std::size_t rows = padded / kGroupSize, blocks = sim.list.history_blocks.touched();
+  REQUIRE(sim.list.history_blocks.in_use() > 0);  // the pile has contacts
+  CHECK(part(c, "history") >= blocks * sizeof(HistoryBlock) + rows * sizeof(std::uint32_t));
+  CHECK(part(c, "history") <= blocks * (sizeof(HistoryBlock) + sizeof(std::uint32_t)) + rows * sizeof(std::uint32_t));
   CHECK(part(c, "list") >= padded * (sizeof(std::uint32_t) + 1));
   // A plain step kicks into the kernel's second velocity buffers: 6 per grain.
   CHECK(part(c, "kernel") >= 6 * sizeof(double) * n);

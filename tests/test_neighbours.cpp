@@ -122,9 +122,7 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
       const std::size_t s = list.slot(i, k);
       const std::uint32_t j = list.neighbour[s];
       const auto u = expected_u(g.id[i], g.id[j]);
-      list.ux[s] = u[0];
-      list.uy[s] = u[1];
-      list.uz[s] = u[2];
+      list.set_history(s, u[0], u[1], u[2]);
       if (list.flags[s] & NeighbourList::kSpeaks) {
         list.begin_step[s] = g.id[i] + g.id[j];
         list.flags[s] |= NeighbourList::kEngaged;
@@ -144,9 +142,7 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
       const std::size_t s = rebuilt.slot(i, k);
       const std::uint32_t j = rebuilt.neighbour[s];
       const auto u = expected_u(g.id[i], g.id[j]);
-      CHECK(rebuilt.ux[s] == u[0]);
-      CHECK(rebuilt.uy[s] == u[1]);
-      CHECK(rebuilt.uz[s] == u[2]);
+      CHECK(rebuilt.history_of(s) == u);
       const bool speaks = (rebuilt.flags[s] & NeighbourList::kSpeaks) != 0;
       CHECK(((rebuilt.flags[s] & NeighbourList::kEngaged) != 0) == speaks);
       if (speaks) CHECK(rebuilt.begin_step[s] == g.id[i] + g.id[j]);
@@ -220,7 +216,12 @@ TEST_CASE("list builds: grains numbered far apart run bitwise as grains numbered
   CHECK(sparse.grains.x == dense.grains.x);
   CHECK(sparse.grains.vz == dense.grains.vz);
   CHECK(sparse.grains.wx == dense.grains.wx);
-  CHECK(sparse.list.ux == dense.list.ux);
+  auto histories = [](const NeighbourList& l) {
+    std::vector<std::array<double, 3>> u;
+    for (std::size_t s = 0; s < l.padded_slot_count(); ++s) u.push_back(l.history_of(s));
+    return u;
+  };
+  CHECK(histories(sparse.list) == histories(dense.list));
   CHECK(sparse.list.flags == dense.list.flags);
   CHECK(sparse.list.extract_history(sparse.grains).ordered());  // sparse ids: sorted for lookups
   CHECK(!dense.list.extract_history(dense.grains).ordered());             // dense ids: as they come
