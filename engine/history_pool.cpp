@@ -78,11 +78,11 @@ void HistoryPool::reset(std::size_t rows, int threads) {
 }
 
 void HistoryPool::ensure_threads(int threads) {
-  const std::size_t team = static_cast<std::size_t>(std::clamp(threads, 1, kMaxThreads));
+  const std::size_t team = static_cast<std::size_t>(std::max(threads, 1));
   if (given_.size() >= team) return;
   given_.resize(team);
   for (std::vector<std::uint32_t>& g : given_) g.reserve(capacity_);
-  runs_.resize(team);
+  runs_.resize(std::min<std::size_t>(team, kMaxThreads));
 }
 
 std::uint32_t HistoryPool::take(int thread) {
@@ -94,6 +94,7 @@ std::uint32_t HistoryPool::take(int thread) {
   // every thread (see the header), so this cannot run past it. Runs start
   // at even blocks: 192 B is 3 cache lines, so a run's lines pair (as the
   // hardware prefetches them, 128 B at a time) with none of another run's.
+  if (static_cast<std::size_t>(thread) >= runs_.size()) return fresh_.fetch_add(1, std::memory_order_relaxed);
   Run& run = runs_[static_cast<std::size_t>(thread)];
   if (run.next == run.end) {
     run.next = fresh_.fetch_add(kChunk, std::memory_order_relaxed);

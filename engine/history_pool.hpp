@@ -79,8 +79,9 @@ class HistoryPool {
   // thread, between regions; allocates nothing.
   void compact(std::uint32_t* row_block, std::size_t rows);
   // Grows the number of threads that may take and give (by one thread,
-  // between regions; allocates only when the team is larger than before;
-  // at most kMaxThreads).
+  // between regions; allocates only when the team is larger than before).
+  // Threads past the first kMaxThreads take their blocks one at a time
+  // from the common count (the address space holds runs for kMaxThreads).
   void ensure_threads(int threads);
 
   static constexpr int kMaxThreads = 256;

@@ -67,6 +67,13 @@ TEST_CASE("history pool: distinct blocks; a block given back is taken again only
   pool.settle();
   CHECK(pool.take(0) == a);  // now it is
   CHECK(pool.touched() == HistoryPool::kFirstFresh + HistoryPool::kChunk);  // blocks 0 and 1, and thread 0's run
+  // A thread past the pool's runs (a node with more than kMaxThreads)
+  // takes single blocks, still distinct.
+  pool.ensure_threads(HistoryPool::kMaxThreads + 2);
+  const std::uint32_t far = pool.take(HistoryPool::kMaxThreads + 1), near = pool.take(1);
+  CHECK(far != near);
+  CHECK(far >= HistoryPool::kFirstFresh);
+  CHECK(pool.in_use() == 5);  // b, c, a again, far, near
   HistoryPool copy = pool;
   CHECK(copy.in_use() == pool.in_use());
   CHECK(copy.touched() == pool.touched());
