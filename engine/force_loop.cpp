@@ -71,7 +71,7 @@ struct PeriodicAxis {
   V nearest(V d) const { return Box::image_near(d, length, half, neg_half); }
 };
 
-constexpr std::uint64_t kHeldInEveryByte = 0x0101010101010101ull * NeighbourList::kHeld;
+constexpr std::uint64_t kHeldInEveryByte = NeighbourList::kHeldInEveryByte;
 constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work of a thread and of the tallies (32: a share moves by 256 grains)
 
 // The force kernel. Each group of 8 consecutive grains runs as one

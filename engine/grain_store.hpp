@@ -55,7 +55,6 @@ struct GrainStore {
   void release_forces();      // fx ... tz
   void restore_motion();      // both, to size()
   bool kinematics_released() const { return x.size() != size(); }
-  bool forces_released() const { return fx.size() != size(); }
 
   void resize(std::size_t n);
   // Room for n grains in every field, so that n calls of add() allocate

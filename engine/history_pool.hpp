@@ -20,16 +20,18 @@
 // A block given back is so never taken again in the same region, and the
 // stack is only popped there. Which block a row gets depends on the
 // threads' timing; the values in it do not, nor anything computed from
-// them. The runs keep the blocks one thread writes together: blocks taken
-// one by one from a common count lay the two threads' rows side by side
-// and the step ran 20 to 25% slower on 2 threads (chute_20000), though
-// no two blocks share a cache line (bench/README.md, session 15).
+// them. The runs keep the blocks one thread takes together, and compact()
+// (NeighbourList::compact_history, every 64 steps) puts them back in row
+// order: blocks taken one by one from a common count, and left where they
+// were taken, made the step 1.19 times slower on 2 threads
+// (chute_20000), the runs alone 1.06, both 1.01 (bench/README.md,
+// session 15).
 //
 // The blocks lie in address space for twice as many as there are rows
-// (a region can take a fresh block for every row while every row gives
-// one back) and the threads' runs, of which only the blocks ever taken are
-// touched, so resident: the most ever in use at once plus those waiting on
-// the stack and the runs' rest.
+// (between two compactions a row takes at most one block in the kernel,
+// which keeps it, and one in a reorder) and for the threads' runs, of
+// which only the blocks ever taken are touched, so resident: the most ever
+// in use at once plus those waiting on the stack and the runs' rest.
 #include <atomic>
 #include <cstddef>
 #include <cstdint>

@@ -389,9 +389,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   };
   auto take_blocks = [&] {  // (a row beyond takes its block when it first holds, and compaction puts it in order)
     for (std::size_t r = 0; r < rows; ++r) {
-      std::uint64_t row_flags;
-      std::memcpy(&row_flags, flags.data() + r * kGroupSize, sizeof row_flags);
-      if (!(row_flags & (0x0101010101010101ull * kHeld))) continue;
+      if (!row_holds(r)) continue;
       history_row[r] = history_blocks.take(0);
       std::memset(&history_blocks.block(history_row[r]), 0, sizeof(HistoryBlock));
     }
@@ -545,11 +543,6 @@ void NeighbourList::get_group_history(std::size_t G, double (*u)[kGroupSize]) co
 
 void NeighbourList::put_group_history(std::size_t G, const double (*u)[kGroupSize], int thread) {
   const std::size_t row0 = group_offset[G] / kGroupSize, rows = depth(G);
-  auto holds_any = [&](std::size_t k) {
-    std::uint64_t row_flags;
-    std::memcpy(&row_flags, flags.data() + (row0 + k) * kGroupSize, sizeof row_flags);
-    return (row_flags & (0x0101010101010101ull * kHeld)) != 0;
-  };
   // The group's blocks go to its rows that hold, in row order; any left
   // over are given back, any missing taken.
   std::uint32_t spare[64];
@@ -560,7 +553,7 @@ void NeighbourList::put_group_history(std::size_t G, const double (*u)[kGroupSiz
     if (history_row[row0 + k] != HistoryPool::kZero) own[owned++] = history_row[row0 + k];
   for (std::size_t k = 0; k < rows; ++k) {
     std::uint32_t& b = history_row[row0 + k];
-    if (!holds_any(k)) {
+    if (!row_holds(row0 + k)) {
       b = HistoryPool::kZero;
       continue;
     }
@@ -573,11 +566,8 @@ void NeighbourList::put_group_history(std::size_t G, const double (*u)[kGroupSiz
 
 void NeighbourList::compact_history() {
   const std::size_t rows = history_row.size();
-  for (std::size_t r = 0; r < rows; ++r) {
-    std::uint64_t row_flags;
-    std::memcpy(&row_flags, flags.data() + r * kGroupSize, sizeof row_flags);
-    if (!(row_flags & (0x0101010101010101ull * kHeld))) history_row[r] = HistoryPool::kZero;  // u = 0 in every lane
-  }
+  for (std::size_t r = 0; r < rows; ++r)
+    if (!row_holds(r)) history_row[r] = HistoryPool::kZero;  // u = 0 in every lane
   history_blocks.compact(history_row.data(), rows);
 }
 
@@ -595,6 +585,8 @@ void NeighbourList::set_history(std::size_t s, double ux, double uy, double uz) 
   history_blocks.settle();
 }
 
+namespace {
+
 // A group's history as permute_slots() wants it, on the stack where the
 // group is at most 64 deep (a step allocates nothing).
 class GroupHistory {
@@ -609,6 +601,8 @@ class GroupHistory {
   double on_stack_[3 * 64][kGroupSize];
   std::vector<double> spill_;
 };
+
+}  // namespace
 
 void NeighbourList::reorder(const GrainStore& grains, const Box& box) {
   const std::size_t n = count.size();

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 #include "engine/box.hpp"
@@ -58,6 +59,7 @@ class NeighbourList {
   static constexpr std::uint8_t kEngaged = 2;        // in contact (on representatives)
   static constexpr std::uint8_t kPartnerFrozen = 4;
   static constexpr std::uint8_t kHeld = 8;           // u may be nonzero (touched at the last evaluation)
+  static constexpr std::uint64_t kHeldInEveryByte = 0x0101010101010101ull * kHeld;  // a row's 8 flag bytes at once
   // The tangential history u of each slot, oriented from the slot's grain,
   // by rows (the slots r * kGroupSize .. r * kGroupSize + 7): row r's
   // block in history_blocks, HistoryPool::kZero (u = 0 in every lane)
@@ -77,6 +79,12 @@ class NeighbourList {
   // every kCompactEvery steps and a reorder after its moves.
   void compact_history();
   static constexpr std::int64_t kCompactEvery = 64;
+  // Some lane of row r (slots r * kGroupSize .. + 7) has kHeld.
+  bool row_holds(std::size_t r) const {
+    std::uint64_t row_flags;
+    std::memcpy(&row_flags, flags.data() + r * kGroupSize, sizeof row_flags);
+    return (row_flags & kHeldInEveryByte) != 0;
+  }
   // Slot s's u and its kHeld flag as a build sets them (a nonzero u is
   // held); by one thread, between evaluations (tests and tools).
   void set_history(std::size_t s, double ux, double uy, double uz);

@@ -30,8 +30,7 @@ std::size_t check_rows(const NeighbourList& list) {
   const std::size_t rows = list.padded_slot_count() / kGroupSize;
   REQUIRE(list.history_row.size() == rows);
   for (std::size_t r = 0; r < rows; ++r) {
-    bool held = false;
-    for (std::size_t l = 0; l < kGroupSize; ++l) held |= (list.flags[r * kGroupSize + l] & NeighbourList::kHeld) != 0;
+    const bool held = list.row_holds(r);
     const std::uint32_t b = list.history_row[r];
     if (held) CHECK(b != HistoryPool::kZero);
     if (b == HistoryPool::kZero) continue;
