@@ -27,7 +27,8 @@ HistoryPool::HistoryPool(HistoryPool&& other) noexcept
       free_(std::move(other.free_)),
       given_(std::move(other.given_)),
       runs_(std::move(other.runs_)),
-      free_high_(other.free_high_) {
+      free_high_(other.free_high_),
+      owner_(std::move(other.owner_)) {
   other.blocks_ = nullptr;
   other.capacity_ = 0;
   other.fresh_ = kFirstFresh;
@@ -45,6 +46,7 @@ HistoryPool& HistoryPool::operator=(HistoryPool&& other) noexcept {
   given_ = std::move(other.given_);
   runs_ = std::move(other.runs_);
   free_high_ = other.free_high_;
+  owner_ = std::move(other.owner_);
   other.blocks_ = nullptr;
   other.capacity_ = 0;
   other.fresh_ = kFirstFresh;

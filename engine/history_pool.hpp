@@ -103,12 +103,12 @@ class HistoryPool {
     std::uint32_t next = 0, end = 0;
   };
   std::atomic<std::uint32_t> fresh_{kFirstFresh};
-  std::vector<Run> runs_;  // per thread
-  std::vector<std::uint32_t> owner_;  // compact(): the row of each block (reserved to capacity_)
   std::atomic<std::int64_t> top_{0};  // free_[0 .. top_) can be taken
   std::vector<std::uint32_t> free_;   // reserved to capacity_: push and pop never allocate
   std::vector<std::vector<std::uint32_t>> given_;  // per thread, reserved likewise
+  std::vector<Run> runs_;             // per thread
   std::size_t free_high_ = 0;         // the most entries free_ and given_ ever held (for bytes())
+  std::vector<std::uint32_t> owner_;  // compact(): the row of each block (reserved to capacity_)
 };
 
 }  // namespace plugflow
