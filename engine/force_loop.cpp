@@ -161,7 +161,13 @@ class Kernel {
     if (!records_current && (rec.store_behind || g_.kinematics_released()))
       throw std::logic_error("compute_forces: the store is behind its records (GrainRecords::write_back first)");
     const std::size_t record_doubles = simd8::kRecord * n + 1;  // gather3 reads one double past the last record
-    for (AlignedVector<double>* v : {&rec.pos3, &rec.vel3, &rec.rot3}) v->resize(record_doubles);
+    // The evaluation before the first step (no history step) reads the
+    // store itself: the state then is in the store alone, beside the step-0
+    // frame's virial (72 B per grain), which would otherwise set the peak
+    // of a run (bench/README.md, session 15).
+    constexpr bool kFromStore = !kAdvance;
+    if constexpr (!kFromStore)
+      for (AlignedVector<double>* v : {&rec.pos3, &rec.vel3, &rec.rot3}) v->resize(record_doubles);
     // One copy of the state at a time (grain_records.hpp): the fused step
     // releases the store's f and t (nothing reads them before an evaluation
     // that is not fused writes them) and, once the records are packed, its
@@ -195,7 +201,7 @@ class Kernel {
         for (std::vector<ContactRow>& r : scratch_.rows)
           if (r.size() < deepest) r.resize(deepest);
       }
-      if (!records_current) {  // every thread reads every other's: a barrier at the end
+      if (!records_current && !kFromStore) {  // every thread reads every other's: a barrier at the end
 #pragma omp for schedule(static)
         for (std::size_t G = 0; G < groups; ++G) pack_records(G);
         if constexpr (kFused) {
@@ -343,8 +349,14 @@ class Kernel {
   double contact_height(std::uint32_t i, std::uint32_t j) const {
     const GrainStore& g = g_;
     const std::uint32_t a = g.id[i] < g.id[j] ? i : j, b = a == i ? j : i;
-    const double* pa = rec_.pos3.data() + simd8::kRecord * a;  // the records: the store may be behind them
-    const double* pb = rec_.pos3.data() + simd8::kRecord * b;
+    double pa[3], pb[3];
+    if constexpr (kAdvance) {  // the records: the store may be behind them
+      std::memcpy(pa, rec_.pos3.data() + simd8::kRecord * a, sizeof pa);
+      std::memcpy(pb, rec_.pos3.data() + simd8::kRecord * b, sizeof pb);
+    } else {  // (before the first step the kernel reads the store: Kernel::run)
+      pa[0] = g.x[a], pa[1] = g.y[a], pa[2] = g.z[a];
+      pb[0] = g.x[b], pb[1] = g.y[b], pb[2] = g.z[b];
+    }
     const double dx = box_.image_near_x(pa[0] - pb[0]), dy = box_.image_near_y(pa[1] - pb[1]), dz = pa[2] - pb[2];
     const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
     const double radsum = g.radius[a] + g.radius[b];
@@ -452,9 +464,17 @@ class Kernel {
     std::uint8_t* __restrict pflags = list.flags.data();
 
     V xi, yi, zi, vxi, vyi, vzi, wxi, wyi, wzi;
-    own_records(pos3, i0, valid, xi, yi, zi);
-    own_records(vel3, i0, valid, vxi, vyi, vzi);
-    own_records(rot3, i0, valid, wxi, wyi, wzi);
+    if constexpr (kAdvance) {
+      own_records(pos3, i0, valid, xi, yi, zi);
+      own_records(vel3, i0, valid, vxi, vyi, vzi);
+      own_records(rot3, i0, valid, wxi, wyi, wzi);
+    } else {  // the evaluation before the first step reads the store (Kernel::run)
+      xi = lanes(g.x.data(), i0, valid, 0.0), yi = lanes(g.y.data(), i0, valid, 0.0), zi = lanes(g.z.data(), i0, valid, 0.0);
+      vxi = lanes(g.vx.data(), i0, valid, 0.0), vyi = lanes(g.vy.data(), i0, valid, 0.0);
+      vzi = lanes(g.vz.data(), i0, valid, 0.0);
+      wxi = lanes(g.wx.data(), i0, valid, 0.0), wyi = lanes(g.wy.data(), i0, valid, 0.0);
+      wzi = lanes(g.wz.data(), i0, valid, 0.0);
+    }
     const V ri = kUniform ? simd8::broadcast(uniform_radius_) : lanes(prad, i0, valid, 1.0);
     M real{};  // slots per lane
     if (valid == simd8::kLanes) real = simd8::widen(simd8::load(list.count.data() + i0));
@@ -482,7 +502,8 @@ class Kernel {
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
       V xj, yj, zj;
-      simd8::gather3(pos3, pj + s0, xj, yj, zj);
+      if constexpr (kAdvance) simd8::gather3(pos3, pj + s0, xj, yj, zj);
+      else xj = simd8::gather(g.x.data(), j), yj = simd8::gather(g.y.data(), j), zj = simd8::gather(g.z.data(), j);
       const V dx = along_x.nearest(xi - xj);
       const V dy = along_y.nearest(yi - yj);
       const V dz = zi - zj;
@@ -557,8 +578,13 @@ class Kernel {
       const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
                               : simd8::load(pmeff + s0);
       V vxj, vyj, vzj, wxj, wyj, wzj;
-      simd8::gather3(vel3, pj + s0, vxj, vyj, vzj);
-      simd8::gather3(rot3, pj + s0, wxj, wyj, wzj);
+      if constexpr (kAdvance) {
+        simd8::gather3(vel3, pj + s0, vxj, vyj, vzj);
+        simd8::gather3(rot3, pj + s0, wxj, wyj, wzj);
+      } else {
+        vxj = simd8::gather(g.vx.data(), j), vyj = simd8::gather(g.vy.data(), j), vzj = simd8::gather(g.vz.data(), j);
+        wxj = simd8::gather(g.wx.data(), j), wyj = simd8::gather(g.wy.data(), j), wzj = simd8::gather(g.wz.data(), j);
+      }
       const V vx = vxi - vxj, vy = vyi - vyj, vz = vzi - vzj;
       const V vn = vx * nx + vy * ny + vz * nz;
       const V f_spring = touching ? normal.spring(overlap) : V{};

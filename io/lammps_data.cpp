@@ -155,15 +155,19 @@ struct AtomLine {
 
 class Reader {
  public:
-  Reader(const std::string& path, const std::string& text) : path_(path) {
+  // Takes the file's text: it is freed, with its line index, once every
+  // section is parsed and before the grains are made (the import's peak
+  // on a large file: bench/README.md, session 15).
+  Reader(const std::string& path, std::string text) : path_(path), text_(std::move(text)) {
+    const std::string_view all(text_);
     std::size_t start = 0;
-    while (start <= text.size()) {
-      const auto end = text.find('\n', start);
+    while (start <= all.size()) {
+      const auto end = all.find('\n', start);
       if (end == std::string::npos) {
-        if (start < text.size()) lines_.push_back(std::string_view(text).substr(start));
+        if (start < all.size()) lines_.push_back(all.substr(start));
         break;
       }
-      lines_.push_back(std::string_view(text).substr(start, end - start));
+      lines_.push_back(all.substr(start, end - start));
       start = end + 1;
     }
   }
@@ -176,13 +180,15 @@ class Reader {
   }
   void read_header();
   std::size_t read_atoms(std::size_t k);
-  std::size_t read_velocities(std::size_t k, LammpsData& data);
+  std::size_t read_velocities(std::size_t k);
+  void make_grains(const std::vector<std::int32_t>& frozen_types, LammpsData& data);
   std::size_t skip_section(std::size_t k) const;
   std::string section_at(std::size_t k) const;
   void check_overlaps(const LammpsData& data, double overlap_tolerance) const;
 
   std::string path_;
-  std::vector<std::string_view> lines_;
+  std::string text_;
+  std::vector<std::string_view> lines_;  // into text_
   std::size_t cursor_ = 0;
 
   std::int64_t natoms_ = -1, ntypes_ = -1;
@@ -194,6 +200,7 @@ class Reader {
   bool have_atoms_ = false;
   long atoms_section_line_ = 0;
   std::vector<AtomLine> atoms_;
+  std::vector<std::array<double, 6>> velocities_;  // per atom, if the file has a Velocities section
   std::size_t columns_ = 0;
   std::unordered_map<std::int64_t, std::size_t> index_of_id_;
 };
@@ -337,12 +344,12 @@ std::size_t Reader::read_atoms(std::size_t k) {
   return k;
 }
 
-std::size_t Reader::read_velocities(std::size_t k, LammpsData& data) {
+std::size_t Reader::read_velocities(std::size_t k) {
   if (!have_atoms_) fail_at(k, "Velocities section before the Atoms section; expected Atoms first");
   const long section_line = static_cast<long>(k) + 1;
   std::vector<long> line_of(atoms_.size(), 0);
   std::size_t count = 0;
-  GrainStore& g = data.grains;
+  velocities_.assign(atoms_.size(), {});
   for (++k; k < lines_.size(); ++k) {
     const auto content = content_of(lines_[k]);
     if (content.empty()) continue;
@@ -369,8 +376,7 @@ std::size_t Reader::read_velocities(std::size_t k, LammpsData& data) {
                      std::to_string(line_of[i]) + ")");
     line_of[i] = static_cast<long>(k) + 1;
     ++count;
-    g.vx[i] = v[0]; g.vy[i] = v[1]; g.vz[i] = v[2];
-    g.wx[i] = v[3]; g.wy[i] = v[4]; g.wz[i] = v[5];
+    std::copy(v, v + 6, velocities_[i].begin());
   }
   if (count != atoms_.size()) {
     const auto missing = std::find(line_of.begin(), line_of.end(), 0L) - line_of.begin();
@@ -421,6 +427,40 @@ void Reader::check_overlaps(const LammpsData& data, double overlap_tolerance) co
   }
 }
 
+void Reader::make_grains(const std::vector<std::int32_t>& frozen_types, LammpsData& data) {
+  if (atoms_.empty()) return;
+  GrainStore& g = data.grains;
+  double max_diameter = 0.0;
+  for (const AtomLine& a : atoms_) max_diameter = std::max(max_diameter, a.diameter);
+  const double min_length = kMinBoxLength * std::max(1.0, max_diameter);
+  if (data.box.lx < min_length || data.box.ly < min_length)
+    fail(path_, data.box.lx < min_length ? x_line_ : y_line_, "box " + g17(data.box.lx) + " x " + g17(data.box.ly) +
+                       " too small for the minimum image convention with grains of diameter " + g17(max_diameter) +
+                       "; expected xhi - xlo and yhi - ylo >= " + g17(min_length));
+  g.reserve(g.size() + atoms_.size());
+  for (std::size_t k = 0; k < atoms_.size(); ++k) {
+    const AtomLine& a = atoms_[k];
+    const double r = a.diameter / 2.0;
+    const double mass = sphere_volume(r) * a.density;
+    const bool frozen = std::find(frozen_types.begin(), frozen_types.end(), a.type) != frozen_types.end();
+    std::int64_t ix = a.ix, iy = a.iy;
+    double px = 0.0, py = 0.0;
+    if (!remap(a.x, xlo_, xhi_, ix, px) || !remap(a.y, ylo_, yhi_, iy, py))
+      fail(path_, a.line, "atom " + std::to_string(a.id) + " at x = " + g17(a.x) + ", y = " + g17(a.y) +
+                              " with image flags " + std::to_string(a.ix) + " " + std::to_string(a.iy) +
+                              "; expected image flags within +-2^31 once wrapped into the box");
+    const std::size_t i = g.add(a.id, px, py, a.z, r, mass, frozen, static_cast<std::int32_t>(a.type));
+    g.image_x[i] = static_cast<std::int32_t>(ix);
+    g.image_y[i] = static_cast<std::int32_t>(iy);
+    if (!velocities_.empty()) {
+      const std::array<double, 6>& v = velocities_[k];
+      g.vx[i] = v[0]; g.vy[i] = v[1]; g.vz[i] = v[2];
+      g.wx[i] = v[3]; g.wy[i] = v[4]; g.wz[i] = v[5];
+    }
+  }
+  std::vector<std::array<double, 6>>().swap(velocities_);
+}
+
 LammpsData Reader::read(const std::vector<std::int32_t>& frozen_types, double overlap_tolerance) {
   for (const std::int32_t t : frozen_types)
     if (t <= 0) fail(path_, 0, "frozen_types entry " + std::to_string(t) + "; expected positive atom types");
@@ -446,38 +486,18 @@ LammpsData Reader::read(const std::vector<std::int32_t>& frozen_types, double ov
     const std::string keyword = section_at(k);
     if (keyword == "Atoms") {
       k = read_atoms(k);
-      // Atoms become grains here so that Velocities can fill them in.
-      GrainStore& g = data.grains;
-      double max_diameter = 0.0;
-      for (const AtomLine& a : atoms_) max_diameter = std::max(max_diameter, a.diameter);
-      const double min_length = kMinBoxLength * std::max(1.0, max_diameter);
-      if (data.box.lx < min_length || data.box.ly < min_length)
-        fail(path_, data.box.lx < min_length ? x_line_ : y_line_, "box " + g17(data.box.lx) + " x " + g17(data.box.ly) +
-                           " too small for the minimum image convention with grains of diameter " + g17(max_diameter) +
-                           "; expected xhi - xlo and yhi - ylo >= " + g17(min_length));
-      g.reserve(g.size() + atoms_.size());
-      for (const AtomLine& a : atoms_) {
-        const double r = a.diameter / 2.0;
-        const double mass = sphere_volume(r) * a.density;
-        const bool frozen = std::find(frozen_types.begin(), frozen_types.end(), a.type) != frozen_types.end();
-        std::int64_t ix = a.ix, iy = a.iy;
-        double px = 0.0, py = 0.0;
-        if (!remap(a.x, xlo_, xhi_, ix, px) || !remap(a.y, ylo_, yhi_, iy, py))
-          fail(path_, a.line, "atom " + std::to_string(a.id) + " at x = " + g17(a.x) + ", y = " + g17(a.y) +
-                                  " with image flags " + std::to_string(a.ix) + " " + std::to_string(a.iy) +
-                                  "; expected image flags within +-2^31 once wrapped into the box");
-        const std::size_t i = g.add(a.id, px, py, a.z, r, mass, frozen, static_cast<std::int32_t>(a.type));
-        g.image_x[i] = static_cast<std::int32_t>(ix);
-        g.image_y[i] = static_cast<std::int32_t>(iy);
-      }
     } else if (keyword == "Velocities") {
       if (have_velocities) fail_at(k, "second Velocities section; expected at most one");
       have_velocities = true;
-      k = read_velocities(k, data);
+      k = read_velocities(k);
     } else {
       k = skip_section(k);
     }
   }
+  std::vector<std::string_view>().swap(lines_);  // every section is parsed: the text goes before the grains come
+  std::string().swap(text_);
+  std::unordered_map<std::int64_t, std::size_t>().swap(index_of_id_);
+  make_grains(frozen_types, data);
   if (!have_atoms_ && natoms_ > 0)
     fail(path_, atoms_header_line_, "header declares " + std::to_string(natoms_) + " atoms but the file has no Atoms section");
   check_overlaps(data, overlap_tolerance);
@@ -529,7 +549,7 @@ LammpsData read_lammps_data(const std::string& path, const std::vector<std::int3
     text = buffer.str();
   }
   if (in.bad()) fail(path, 0, "read error; expected a readable LAMMPS data file");
-  Reader reader(path, text);
+  Reader reader(path, std::move(text));
   return reader.read(frozen_types, overlap_tolerance);
 }
 
