@@ -109,7 +109,8 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // sum over grains of F_part,i . dx_i equals the sum over pairs of F_part .
 // (dx_i - dx_j)), the closing half kick and, with ForceRequest::drift_next,
 // the next step's opening kick and drift. The group's own grains and its
-// partners come from the records (GrainRecords); the fused step writes
+// partners come from the records (GrainRecords; the evaluation before the
+// first step, !kAdvance, reads the store instead); the fused step writes
 // the next records only (the store stays behind them), any other
 // evaluation the store's x, v and w. No
 // group waits for another: the threads take contiguous shares of the
