@@ -181,10 +181,6 @@ class Kernel {
       if (records_current) rec.release_next();
       g_.restore_motion();
     }
-    auto size_next = [&] {
-      for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
-    };
-    if (kFused && records_current) size_next();  // a no-op: the last fused step left them
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
@@ -209,7 +205,7 @@ class Kernel {
 #pragma omp single
           {
             g_.release_kinematics();
-            size_next();
+            for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
           }
         }
       }

@@ -30,12 +30,12 @@ void GrainRecords::write_back(GrainStore& g) {
     g.wz[i] = w[r + 2];
   }
   store_behind = false;
-  valid = false;  // the build reference is gone
 }
 
 void GrainRecords::release_next() {
   for (AlignedVector<double>* v : {&next_pos3, &next_vel3, &next_rot3}) AlignedVector<double>().swap(*v);
   AlignedVector<BuildReference>().swap(built);
+  valid = false;  // the next fused step packs them all again
 }
 
 void GrainRecords::release() {

@@ -56,7 +56,8 @@ struct GrainRecords {
   // current (the next evaluation packs them from the store).
   void write_back(GrainStore& g);
   // Frees the next records and the build reference (an evaluation that
-  // is not fused needs neither).
+  // is not fused needs neither); the records are then no longer current,
+  // so valid records always have both.
   void release_next();
   // Frees the buffers (they are packed again from the store on the next
   // evaluation); the store must not be behind.
