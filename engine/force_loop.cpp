@@ -127,6 +127,12 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // kAdvance and a kick), so that the fused step's code has no test of it.
 template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform, bool kAdvance, bool kFused>
 class Kernel {
+  // The evaluation before the first step (no history step) reads the store
+  // itself, not records: the state then is in the store alone, beside the
+  // step-0 frame's virial (72 B per grain), which would otherwise set the
+  // peak of a run (bench/README.md, session 15).
+  static constexpr bool kFromStore = !kAdvance;
+
  public:
   Kernel(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in, const ForceRequest& req,
          ForceScratch& scratch)
@@ -162,11 +168,6 @@ class Kernel {
     if (!records_current && (rec.store_behind || g_.kinematics_released()))
       throw std::logic_error("compute_forces: the store is behind its records (GrainRecords::write_back first)");
     const std::size_t record_doubles = simd8::kRecord * n + 1;  // gather3 reads one double past the last record
-    // The evaluation before the first step (no history step) reads the
-    // store itself: the state then is in the store alone, beside the step-0
-    // frame's virial (72 B per grain), which would otherwise set the peak
-    // of a run (bench/README.md, session 15).
-    constexpr bool kFromStore = !kAdvance;
     if constexpr (!kFromStore)
       for (AlignedVector<double>* v : {&rec.pos3, &rec.vel3, &rec.rot3}) v->resize(record_doubles);
     // One copy of the state at a time (grain_records.hpp): the fused step
@@ -347,10 +348,10 @@ class Kernel {
     const GrainStore& g = g_;
     const std::uint32_t a = g.id[i] < g.id[j] ? i : j, b = a == i ? j : i;
     double pa[3], pb[3];
-    if constexpr (kAdvance) {  // the records: the store may be behind them
+    if constexpr (!kFromStore) {  // the records: the store may be behind them
       std::memcpy(pa, rec_.pos3.data() + simd8::kRecord * a, sizeof pa);
       std::memcpy(pb, rec_.pos3.data() + simd8::kRecord * b, sizeof pb);
-    } else {  // (before the first step the kernel reads the store: Kernel::run)
+    } else {
       pa[0] = g.x[a], pa[1] = g.y[a], pa[2] = g.z[a];
       pb[0] = g.x[b], pb[1] = g.y[b], pb[2] = g.z[b];
     }
@@ -461,11 +462,11 @@ class Kernel {
     std::uint8_t* __restrict pflags = list.flags.data();
 
     V xi, yi, zi, vxi, vyi, vzi, wxi, wyi, wzi;
-    if constexpr (kAdvance) {
+    if constexpr (!kFromStore) {
       own_records(pos3, i0, valid, xi, yi, zi);
       own_records(vel3, i0, valid, vxi, vyi, vzi);
       own_records(rot3, i0, valid, wxi, wyi, wzi);
-    } else {  // the evaluation before the first step reads the store (Kernel::run)
+    } else {
       xi = lanes(g.x.data(), i0, valid, 0.0), yi = lanes(g.y.data(), i0, valid, 0.0), zi = lanes(g.z.data(), i0, valid, 0.0);
       vxi = lanes(g.vx.data(), i0, valid, 0.0), vyi = lanes(g.vy.data(), i0, valid, 0.0);
       vzi = lanes(g.vz.data(), i0, valid, 0.0);
@@ -499,7 +500,7 @@ class Kernel {
       const std::size_t s0 = base + k * simd8::kLanes;
       const simd8::I j = simd8::load(pj + s0);
       V xj, yj, zj;
-      if constexpr (kAdvance) simd8::gather3(pos3, pj + s0, xj, yj, zj);
+      if constexpr (!kFromStore) simd8::gather3(pos3, pj + s0, xj, yj, zj);
       else xj = simd8::gather(g.x.data(), j), yj = simd8::gather(g.y.data(), j), zj = simd8::gather(g.z.data(), j);
       const V dx = along_x.nearest(xi - xj);
       const V dy = along_y.nearest(yi - yj);
@@ -575,7 +576,7 @@ class Kernel {
       const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
                               : simd8::load(pmeff + s0);
       V vxj, vyj, vzj, wxj, wyj, wzj;
-      if constexpr (kAdvance) {
+      if constexpr (!kFromStore) {
         simd8::gather3(vel3, pj + s0, vxj, vyj, vzj);
         simd8::gather3(rot3, pj + s0, wxj, wyj, wzj);
       } else {
@@ -776,11 +777,11 @@ class Kernel {
         put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
         put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
       }
-    } else {  // no kick: the store gets the state it was evaluated at (the records')
+    } else if constexpr (!kFromStore) {  // no kick: the store gets the state it was evaluated at (the records')
       put3(g.vx, g.vy, g.vz, i0, valid, vxi, vyi, vzi);
       put3(g.wx, g.wy, g.wz, i0, valid, wxi, wyi, wzi);
     }
-    if constexpr (!kFused) put3(g.x, g.y, g.z, i0, valid, xi, yi, zi);
+    if constexpr (!kFused && !kFromStore) put3(g.x, g.y, g.z, i0, valid, xi, yi, zi);  // (read from the store: as it is)
     if constexpr (kVirial) {
       double* virial = req_.virial->data();
       for (std::size_t l = 0; l < valid; ++l)
