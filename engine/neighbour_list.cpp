@@ -698,6 +698,7 @@ void NeighbourList::restore_order(const std::vector<std::uint32_t>& order) {
   }
   history_blocks.settle();
   if (mismatch) throw std::invalid_argument("NeighbourList::restore_order: another list's order");
+  compact_history();  // as reorder() leaves it
   forget_clearances();
   reordered_ = true;
 }

@@ -76,7 +76,7 @@ class NeighbourList {
   // their blocks one by one as they begin to hold, from runs of blocks per
   // thread, so that over a list's life the history of neighbouring rows
   // scatters (bench/README.md, session 15). Simulation::advance calls it
-  // every kCompactEvery steps and a reorder after its moves.
+  // every kCompactEvery steps, and reorder() and restore_order() after their moves.
   void compact_history();
   static constexpr std::int64_t kCompactEvery = 64;
   // Some lane of row r (slots r * kGroupSize .. + 7) has kHeld.
