@@ -34,6 +34,35 @@ endif()
 find_package(OpenMP REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(HDF5 REQUIRED COMPONENTS C)
+# HDF5 from its static archive where there is one (Debian's libhdf5-dev
+# ships it): the shared library needs libcurl, OpenSSL, GnuTLS and Kerberos
+# for its S3 driver, which plugflow never uses, and loading them costs every
+# run 6 MB resident, 50 B per grain on the 125000-grain slab
+# (bench/README.md, session 16). The archive's objects that plugflow calls
+# need none of them; --as-needed keeps the ones HDF5 lists from being
+# loaded for nothing. Off: the shared library.
+option(PLUGFLOW_STATIC_HDF5 "Link HDF5's static archive where there is one" ON)
+set(PLUGFLOW_HDF5_LIBRARIES ${HDF5_C_LIBRARIES})
+set(PLUGFLOW_HDF5_STATIC OFF)
+if(PLUGFLOW_STATIC_HDF5)
+  set(PLUGFLOW_HDF5_LIBRARIES)
+  foreach(lib IN LISTS HDF5_C_LIBRARIES)
+    get_filename_component(dir "${lib}" DIRECTORY)
+    if(lib MATCHES "/libhdf5(_serial)?\\.so$" AND EXISTS "${dir}/libhdf5.a")
+      list(APPEND PLUGFLOW_HDF5_LIBRARIES "${dir}/libhdf5.a")
+      set(PLUGFLOW_HDF5_STATIC ON)
+    else()
+      list(APPEND PLUGFLOW_HDF5_LIBRARIES "${lib}")
+    endif()
+  endforeach()
+  if(PLUGFLOW_HDF5_STATIC)
+    find_library(PLUGFLOW_AEC aec)  # libsz's own dependency, which the shared libhdf5 brought in
+    if(PLUGFLOW_AEC)
+      list(APPEND PLUGFLOW_HDF5_LIBRARIES ${PLUGFLOW_AEC})
+    endif()
+  endif()
+endif()
+message(STATUS "plugflow: HDF5 ${HDF5_VERSION}, static archive: ${PLUGFLOW_HDF5_STATIC}")
 find_package(cereal REQUIRED)
 find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
