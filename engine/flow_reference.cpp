@@ -123,6 +123,11 @@ void FlowReference::at(const std::vector<double>& px, const std::vector<double>&
   uz = pz[k] + f * (pz[k + 1] - pz[k]);
 }
 
+void FlowReference::release_grain_flow() {
+  for (AlignedVector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az})
+    AlignedVector<float>().swap(*v);
+}
+
 void FlowReference::assign(const GrainStore& g) {
   const std::size_t n = g.size();
   for (AlignedVector<float>* v : {&grain_vx, &grain_vy, &grain_vz, &grain_ax, &grain_ay, &grain_az}) v->resize(n);

@@ -54,6 +54,9 @@ struct FlowReference {
   // bounds allow for their rounding (2^-24 |V| each).
   AlignedVector<float> grain_vx, grain_vy, grain_vz;
   AlignedVector<float> grain_ax, grain_ay, grain_az;
+  // The fused step holds them in its build reference (GrainRecords::built),
+  // which gives them back when it is released.
+  void release_grain_flow();
 
   // V = 0 (the usual criterion) for n grains; drifts = 0, no reorder due.
   void reset(std::size_t n, double reach_of_pairs);

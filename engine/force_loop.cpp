@@ -131,7 +131,7 @@ class Kernel {
   // itself, not records: the state then is in the store alone, beside the
   // step-0 frame's virial (72 B per grain), which would otherwise set the
   // peak of a run (bench/README.md, session 15).
-  static constexpr bool kFromStore = !kAdvance;
+  static constexpr bool kFromStore = !kFused;
 
  public:
   Kernel(GrainStore& g, NeighbourList& list, const Box& box, const Laws& laws_in, const ForceRequest& req,
@@ -162,24 +162,27 @@ class Kernel {
     const std::size_t deepest = std::max<std::size_t>(1, list_.max_depth());
     // The records hold the state when nothing but the kernel's fused drift
     // has moved the grains since it wrote them (ForceRequest::moved >= 0);
-    // else they are packed from the store, which must then be up to date.
+    // else the store must be up to date (the fused step packs them from it).
     GrainRecords& rec = rec_;
     const bool records_current = req_.records && req_.moved >= 0.0 && rec.current_for(n);
     if (!records_current && (rec.store_behind || g_.kinematics_released()))
       throw std::logic_error("compute_forces: the store is behind its records (GrainRecords::write_back first)");
     const std::size_t record_doubles = simd8::kRecord * n + 1;  // gather3 reads one double past the last record
-    if constexpr (!kFromStore)
-      for (AlignedVector<double>* v : {&rec.pos3, &rec.vel3, &rec.rot3}) v->resize(record_doubles);
     // One copy of the state at a time (grain_records.hpp): the fused step
     // releases the store's f and t (nothing reads them before an evaluation
-    // that is not fused writes them) and, once the records are packed, its
-    // x, v and w; any other evaluation writes the store and needs neither
-    // the next records nor the build reference.
+    // that is not fused writes them) and, as it packs the records, its x, v
+    // and w, and the build positions and per-grain flow its build
+    // reference copies. Any other evaluation reads and writes the store
+    // alone: the records go back to it and are released.
     if constexpr (kFused) {
-      if (!records_current) g_.release_forces();
+      if (!records_current) {
+        g_.release_forces();
+        rec.pos3.resize(record_doubles);  // (the others as their arrays are released)
+      }
       rec.built.resize(groups);
     } else {
-      if (records_current) rec.release_next();
+      rec.write_back(g_, list_.flow);  // (if the store is behind)
+      rec.release();
       g_.restore_motion();
     }
     // The mean-flow reference after this evaluation's drift, since the
@@ -199,13 +202,35 @@ class Kernel {
         for (std::vector<ContactRow>& r : scratch_.rows)
           if (r.size() < deepest) r.resize(deepest);
       }
-      if (!records_current && !kFromStore) {  // every thread reads every other's: a barrier at the end
+      if constexpr (kFused) {
+        if (!records_current) {  // every thread reads every other's: a barrier at the end
+          // Array by array, each released once it is in the records (a
+          // barrier each): the two copies of the state are never held at
+          // once, only one array of it twice (bench/README.md, session 16).
 #pragma omp for schedule(static)
-        for (std::size_t G = 0; G < groups; ++G) pack_records(G);
-        if constexpr (kFused) {
+          for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.pos3.data(), g_.x, g_.y, g_.z);
 #pragma omp single
           {
-            g_.release_kinematics();
+            release_arrays(g_.x, g_.y, g_.z);
+            rec.vel3.resize(record_doubles);
+          }
+#pragma omp for schedule(static)
+          for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.vel3.data(), g_.vx, g_.vy, g_.vz);
+#pragma omp single
+          {
+            release_arrays(g_.vx, g_.vy, g_.vz);
+            rec.rot3.resize(record_doubles);
+          }
+#pragma omp for schedule(static)
+          for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.rot3.data(), g_.wx, g_.wy, g_.wz);
+#pragma omp single
+          release_arrays(g_.wx, g_.wy, g_.wz);
+#pragma omp for schedule(static)
+          for (std::size_t G = 0; G < groups; ++G) pack_build_reference(G);
+#pragma omp single
+          {
+            g_.release_build_positions();  // in the build reference now, as the flow's per-grain values
+            list_.flow.release_grain_flow();
             for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
           }
         }
@@ -229,6 +254,13 @@ class Kernel {
       const int team = omp_get_num_threads();
       for (int other = 1; other < team; ++other)
         for (std::size_t b; (b = scratch_.claims.take_back((me + other) % team)) != ShareClaims::kNone;) run_block(b);
+      if constexpr (!kFused) {
+        if (req_.kick) {  // once no group reads the store's v and w any more
+#pragma omp barrier
+#pragma omp for schedule(static)
+          for (std::size_t G = 0; G < groups; ++G) kick_store(G);
+        }
+      }
     }
     scratch_.split.update();
     // Only the fused step writes the records of the state it leaves, and
@@ -306,33 +338,34 @@ class Kernel {
       c[l] = r[2];
     }
   }
-  // Group G's records from the store (and, for the fused step, its build
-  // reference from the store and the list's flow).
-  void pack_records(std::size_t G) {
+  // Group G's records at `records` from the store's arrays a, b, c.
+  void pack_records(std::size_t G, double* records, const AlignedVector<double>& a, const AlignedVector<double>& b,
+                    const AlignedVector<double>& c) const {
+    const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g_.size() - i0);
+    put_records(records, i0, valid, lanes(a.data(), i0, valid, 0.0), lanes(b.data(), i0, valid, 0.0),
+                lanes(c.data(), i0, valid, 0.0));
+  }
+  // Group G's build reference, from the store and the list's flow.
+  void pack_build_reference(std::size_t G) {
     const GrainStore& g = g_;
     const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
-    if constexpr (kFused) {
-      BuildReference& b = rec_.built[G];
-      const FlowReference& flow = list_.flow;
-      for (std::size_t l = 0; l < simd8::kLanes; ++l) {
-        const bool in = l < valid;  // lanes past the end: 0, as the arrays' lanes() gave them
-        b.x[l] = in ? g.x_built[i0 + l] : 0.0;
-        b.y[l] = in ? g.y_built[i0 + l] : 0.0;
-        b.z[l] = in ? g.z_built[i0 + l] : 0.0;
-        b.vx[l] = in ? flow.grain_vx[i0 + l] : 0.0f;
-        b.vy[l] = in ? flow.grain_vy[i0 + l] : 0.0f;
-        b.vz[l] = in ? flow.grain_vz[i0 + l] : 0.0f;
-        b.ax[l] = in ? flow.grain_ax[i0 + l] : 0.0f;
-        b.ay[l] = in ? flow.grain_ay[i0 + l] : 0.0f;
-        b.az[l] = in ? flow.grain_az[i0 + l] : 0.0f;
-      }
+    BuildReference& b = rec_.built[G];
+    const FlowReference& flow = list_.flow;
+    for (std::size_t l = 0; l < simd8::kLanes; ++l) {
+      const bool in = l < valid;  // lanes past the end: 0, as the arrays' lanes() gave them
+      b.x[l] = in ? g.x_built[i0 + l] : 0.0;
+      b.y[l] = in ? g.y_built[i0 + l] : 0.0;
+      b.z[l] = in ? g.z_built[i0 + l] : 0.0;
+      b.vx[l] = in ? flow.grain_vx[i0 + l] : 0.0f;
+      b.vy[l] = in ? flow.grain_vy[i0 + l] : 0.0f;
+      b.vz[l] = in ? flow.grain_vz[i0 + l] : 0.0f;
+      b.ax[l] = in ? flow.grain_ax[i0 + l] : 0.0f;
+      b.ay[l] = in ? flow.grain_ay[i0 + l] : 0.0f;
+      b.az[l] = in ? flow.grain_az[i0 + l] : 0.0f;
     }
-    put_records(rec_.pos3.data(), i0, valid, lanes(g.x.data(), i0, valid, 0.0), lanes(g.y.data(), i0, valid, 0.0),
-                lanes(g.z.data(), i0, valid, 0.0));
-    put_records(rec_.vel3.data(), i0, valid, lanes(g.vx.data(), i0, valid, 0.0),
-                lanes(g.vy.data(), i0, valid, 0.0), lanes(g.vz.data(), i0, valid, 0.0));
-    put_records(rec_.rot3.data(), i0, valid, lanes(g.wx.data(), i0, valid, 0.0),
-                lanes(g.wy.data(), i0, valid, 0.0), lanes(g.wz.data(), i0, valid, 0.0));
+  }
+  static void release_arrays(AlignedVector<double>& a, AlignedVector<double>& b, AlignedVector<double>& c) {
+    for (AlignedVector<double>* v : {&a, &b, &c}) AlignedVector<double>().swap(*v);
   }
 
   static void put3(AlignedVector<double>& x, AlignedVector<double>& y, AlignedVector<double>& z, std::size_t i0,
@@ -442,6 +475,40 @@ class Kernel {
       return t;
     }
   };
+
+  // The closing half kick (explicit FMAs: the same in every kernel);
+  // frozen grains keep their v and w.
+  static void closing_kick(M live, const Inertia& in, V fx, V fy, V fz, V tx, V ty, V tz, V vx, V vy, V vz, V wx,
+                           V wy, V wz, V& nvx, V& nvy, V& nvz, V& nwx, V& nwy, V& nwz) {
+    using simd8::fma;
+    nvx = live ? fma(in.kick_m, fx, vx) : vx, nvy = live ? fma(in.kick_m, fy, vy) : vy;
+    nvz = live ? fma(in.kick_m, fz, vz) : vz;
+    nwx = live ? fma(in.kick_i, tx, wx) : wx, nwy = live ? fma(in.kick_i, ty, wy) : wy;
+    nwz = live ? fma(in.kick_i, tz, wz) : wz;
+  }
+  M live_lanes(std::size_t i0, std::size_t valid) const {
+    M live{};
+    if (valid == simd8::kLanes) live = simd8::widen(simd8::load8(g_.frozen.data() + i0)) == 0;
+    else for (std::size_t l = 0; l < valid; ++l) live[l] = g_.frozen[i0 + l] ? 0 : -1;
+    return live;
+  }
+  Inertia inertia(std::size_t i0, std::size_t valid) const {
+    if constexpr (kUniform) return uniform_inertia_;
+    return Inertia(lanes(g_.mass.data(), i0, valid, 1.0), lanes(g_.radius.data(), i0, valid, 1.0), req_.dt);
+  }
+  // Group G's closing half kick, in the store, from its forces there (an
+  // evaluation that is not fused, after every group's forces).
+  void kick_store(std::size_t G) {
+    GrainStore& g = g_;
+    const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
+    const auto load = [&](const AlignedVector<double>& a) { return lanes(a.data(), i0, valid, 0.0); };
+    V nvx, nvy, nvz, nwx, nwy, nwz;
+    closing_kick(live_lanes(i0, valid), inertia(i0, valid), load(g.fx), load(g.fy), load(g.fz), load(g.tx),
+                 load(g.ty), load(g.tz), load(g.vx), load(g.vy), load(g.vz), load(g.wx), load(g.wy), load(g.wz), nvx,
+                 nvy, nvz, nwx, nwy, nwz);
+    put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
+    put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
+  }
 
   void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended, ContactRow* __restrict rows) {
     GrainStore& g = g_;
@@ -685,9 +752,7 @@ class Kernel {
     // Per grain: gravity, force and torque, the energy terms and the kick;
     // frozen grains get no force, torque or displacement.
     const double* __restrict pmass = g.mass.data();
-    M live{};
-    if (valid == simd8::kLanes) live = simd8::widen(simd8::load8(g.frozen.data() + i0)) == 0;
-    else for (std::size_t l = 0; l < valid; ++l) live[l] = g.frozen[i0 + l] ? 0 : -1;
+    const M live = live_lanes(i0, valid);
     const V mi = kUniform ? mass_alone_ : lanes(pmass, i0, valid, 1.0);
     const V radius = kUniform ? ri : lanes(prad, i0, valid, 1.0);
     const Inertia in = kUniform ? uniform_inertia_ : Inertia(mi, radius, dt);
@@ -738,13 +803,14 @@ class Kernel {
                 0.5 * (tx * (dt * wx + ni * tx) + ty * (dt * wy + ni * ty) + tz * (dt * wz + ni * tz));
       telescoping = 0.125 * dt * dt * (inv_m * (fx * fx + fy * fy + fz * fz) + inv_i * (tx * tx + ty * ty + tz * tz));
     }
-    if (req_.kick) {  // the closing half kick of velocity Verlet (explicit FMAs: the same in every kernel)
+    // The closing half kick of velocity Verlet: here in the fused step;
+    // any other evaluation kicks the store once every group is done
+    // (kick_store: the partners' v and w are read from it).
+    if constexpr (kFused) {
       const V kick_m = in.kick_m, kick_i = in.kick_i;
-      V nvx = live ? fma(kick_m, fx, vxi) : vxi, nvy = live ? fma(kick_m, fy, vyi) : vyi,
-        nvz = live ? fma(kick_m, fz, vzi) : vzi;
-      V nwx = live ? fma(kick_i, tx, wxi) : wxi, nwy = live ? fma(kick_i, ty, wyi) : wyi,
-        nwz = live ? fma(kick_i, tz, wzi) : wzi;
-      if constexpr (kFused) {  // kick_and_drift() of the next step, bit for bit (explicit FMAs in both)
+      V nvx, nvy, nvz, nwx, nwy, nwz;
+      closing_kick(live, in, fx, fy, fz, tx, ty, tz, vxi, vyi, vzi, wxi, wyi, wzi, nvx, nvy, nvz, nwx, nwy, nwz);
+      {  // kick_and_drift() of the next step, bit for bit (explicit FMAs in both)
         const V step = simd8::broadcast(dt);
         nvx = live ? fma(kick_m, fx, nvx) : nvx;
         nvy = live ? fma(kick_m, fy, nvy) : nvy;
@@ -773,15 +839,7 @@ class Kernel {
         t.max_drift_off_sq = simd8::max(
             t.max_drift_off_sq, FlowReference::off_sq(mx, my, mz, ux, uy, uz, ax, ay, az, dt, step_ca_));
       }
-      if constexpr (!kFused) {
-        put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
-        put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
-      }
-    } else if constexpr (!kFromStore) {  // no kick: the store gets the state it was evaluated at (the records')
-      put3(g.vx, g.vy, g.vz, i0, valid, vxi, vyi, vzi);
-      put3(g.wx, g.wy, g.wz, i0, valid, wxi, wyi, wzi);
     }
-    if constexpr (!kFused && !kFromStore) put3(g.x, g.y, g.z, i0, valid, xi, yi, zi);  // (read from the store: as it is)
     if constexpr (kVirial) {
       double* virial = req_.virial->data();
       for (std::size_t l = 0; l < valid; ++l)

@@ -9,24 +9,33 @@
 // only: the fused kernel writes the next step's records (next_*, swapped
 // in at the end) and not the store's x, v and w, whose bytes the step then
 // neither reads nor writes (bench/README.md, session 14). `store_behind`
-// says so; write_back() brings the store up to date, and any evaluation
-// that is not fused writes it itself. Owned by the Simulation beside its
+// says so; write_back() brings the store up to date. Any evaluation that
+// is not fused reads and writes the store alone (it writes the records
+// back first and releases them). Owned by the Simulation beside its
 // store, so that a copy of a simulation between two fused steps carries
 // its state, and two simulations stepped in turn keep theirs.
 //
 // The state is held twice at no time, so that the peak is that of one
-// copy and the records (bench/README.md, session 15):
+// copy (bench/README.md, sessions 15 and 16):
 //   - the fused step holds the records, current and next, and the build
-//     reference; the store's x, v, w, f and t are released
-//     (GrainStore::release_kinematics, release_forces), once the first
-//     fused step of a run of them has packed the records;
-//   - an evaluation that is not fused holds the current records and the
-//     store's x to t (it writes them); the next records and the build
-//     reference are released, and packed again by the next fused step;
-//   - write_back() does the same before it copies.
+//     reference. The store's x, v, w, f and t are released
+//     (GrainStore::release_kinematics, release_forces), and so are what
+//     the build reference copies, the store's build positions and the
+//     flow's per-grain values (GrainStore::release_build_positions,
+//     FlowReference::release_grain_flow). The first fused step of a run
+//     of them packs the records array by array, each store array released
+//     once it is in: one array is held twice at a time;
+//   - an evaluation that is not fused holds the store alone: write_back()
+//     frees the next records, gives the build reference's values back to
+//     the store and the flow (release_next), then unpacks the records
+//     array by array, each freed once it is out; the forces come back
+//     (zeros) for the kernel to write.
+// So the build positions and the per-grain flow are released only while
+// the store is behind its records.
 #include <cstddef>
 
 #include "engine/aligned_vector.hpp"
+#include "engine/flow_reference.hpp"
 #include "engine/grain_store.hpp"
 
 namespace plugflow {
@@ -51,16 +60,20 @@ struct GrainRecords {
 
   // The records hold the state of a store of n grains.
   bool current_for(std::size_t grains) const { return valid && n == grains; }
-  // Copies the records into the store's x, v, w (only when it is behind;
-  // GrainStore::restore_motion first); the records are then no longer
-  // current (the next evaluation packs them from the store).
-  void write_back(GrainStore& g);
+  // Copies the records into the store's x, v, w (only when it is behind)
+  // and frees them; the records are then no longer current (the next
+  // fused step packs them from the store). The store's forces stay
+  // released: a list build needs none.
+  void write_back(GrainStore& g, FlowReference& flow);
   // Frees the next records and the build reference (an evaluation that
-  // is not fused needs neither); the records are then no longer current,
-  // so valid records always have both.
-  void release_next();
+  // is not fused needs neither), which first gives the store its build
+  // positions and the flow its per-grain values back where the fused step
+  // released them; the records are then no longer current, so valid
+  // records always have both.
+  void release_next(GrainStore& g, FlowReference& flow);
   // Frees the buffers (they are packed again from the store on the next
-  // evaluation); the store must not be behind.
+  // evaluation); the store must not be behind (so it has everything the
+  // build reference holds).
   void release();
   std::size_t bytes() const;
 };

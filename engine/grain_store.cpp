@@ -1,6 +1,8 @@
 #include "engine/grain_store.hpp"
 
 #include <algorithm>
+#include <iterator>
+#include <stdexcept>
 
 namespace plugflow {
 
@@ -19,9 +21,17 @@ void GrainStore::release_kinematics() { release_all(x, y, z, vx, vy, vz, wx, wy,
 
 void GrainStore::release_forces() { release_all(fx, fy, fz, tx, ty, tz); }
 
+void GrainStore::release_build_positions() { release_all(x_built, y_built, z_built); }
+
 void GrainStore::restore_motion() {
   const std::size_t n = size();
   for (AlignedVector<double>* a : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz})
+    if (a->size() != n) a->resize(n);
+}
+
+void GrainStore::restore_kinematics() {
+  const std::size_t n = size();
+  for (AlignedVector<double>* a : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz})
     if (a->size() != n) a->resize(n);
 }
 
@@ -52,7 +62,13 @@ std::size_t GrainStore::add(std::int64_t grain_id, double px, double py, double 
 }
 
 void GrainStore::permute(const std::vector<std::size_t>& order) {
-  for_each_field([&order](std::string_view, auto& field) {
+  if (kinematics_released() || build_positions_released())
+    throw std::logic_error("GrainStore::permute: the state is in the force kernel's records (write_back first)");
+  const bool forces_released = fx.size() != size();
+  const void* forces[] = {&fx, &fy, &fz, &tx, &ty, &tz};
+  for_each_field([&](std::string_view, auto& field) {
+    if (forces_released && std::find(std::begin(forces), std::end(forces), &field) != std::end(forces))
+      return;  // released (release_forces): the next evaluation writes them
     auto copy = field;
     for (std::size_t k = 0; k < order.size(); ++k) field[k] = copy[order[k]];
   });

@@ -54,7 +54,13 @@ struct GrainStore {
   void release_kinematics();  // x, y, z, vx ... wz
   void release_forces();      // fx ... tz
   void restore_motion();      // both, to size()
+  void restore_kinematics();  // x, v and w only: a list build needs them, not the forces
   bool kinematics_released() const { return x.size() != size(); }
+  // x_built, y_built, z_built: the fused step holds them in its build
+  // reference (GrainRecords::built), which gives them back when it is
+  // released.
+  void release_build_positions();
+  bool build_positions_released() const { return x_built.size() != size(); }
 
   void resize(std::size_t n);
   // Room for n grains in every field, so that n calls of add() allocate

@@ -113,7 +113,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
       ahead_ ? ahead_expired_ : list_expired(kick_and_drift(grains, list.flow, settings.dt, settings.skin));
   // The build and the reorder read the store, which the fused step left
   // behind its records.
-  if (moved_far || reorder_due_) records.write_back(grains);
+  if (moved_far || reorder_due_) records.write_back(grains, list.flow);
   ahead_ = false;
   ++step;
   if (moved_far) rebuild();

@@ -89,7 +89,7 @@ ListLife run_gas(double (*u)(double), double noise, bool follow, double cohesion
   std::int64_t builds = sim.list.builds();
   for (int k = 1; k <= 1500; ++k) {
     sim.advance(false, nullptr, k % 5 != 0);
-    sim.records.write_back(sim.grains);  // a fused step leaves the store behind; the chain goes on
+    sim.records.write_back(sim.grains, sim.list.flow);  // a fused step leaves the store behind; the chain goes on
     life.missed += missed_pairs(sim);
     if (sim.list.builds() == builds && sim.list.neighbour != before) ++life.reorders;
     builds = sim.list.builds();

@@ -124,7 +124,7 @@ TEST_CASE("history pool: in a pile, a row has a block exactly while it holds, an
       const bool plain = k % 50 == 0;
       sim.advance(plain, nullptr, !plain);  // fused steps, a plain one every 50
       if (k % 500 == 499) {
-        sim.records.write_back(sim.grains);
+        sim.records.write_back(sim.grains, sim.list.flow);
         sim.list.reorder(sim.grains, sim.box);  // between steps, as Simulation::advance does
       }
       if (k % 250 == 249) {

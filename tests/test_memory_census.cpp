@@ -39,8 +39,10 @@ TEST_CASE("memory census: the store, the list's slots and their history are coun
   CHECK(part(c, "history") >= blocks * sizeof(HistoryBlock) + rows * sizeof(std::uint32_t));
   CHECK(part(c, "history") <= blocks * (sizeof(HistoryBlock) + sizeof(std::uint32_t)) + rows * sizeof(std::uint32_t));
   CHECK(part(c, "list") >= padded * (sizeof(std::uint32_t) + 1));
-  // A plain step kicks into the kernel's second velocity buffers: 6 per grain.
-  CHECK(part(c, "kernel") >= 6 * sizeof(double) * n);
+  // A plain step leaves the state in the store alone: the kernel keeps no
+  // records of it (grain_records.hpp).
+  CHECK(sim.records.bytes() == 0);
+  CHECK(part(c, "kernel") < 3 * sizeof(double) * n);
   std::size_t sum = 0;
   for (const MemoryPart& p : c.parts) sum += p.bytes;
   CHECK(c.held() == sum);
@@ -51,6 +53,54 @@ TEST_CASE("memory census: the store, the list's slots and their history are coun
   const std::string line = c.line(n);
   CHECK(line.find("B/grain") != std::string::npos);
   CHECK(line.find("history") != std::string::npos);
+}
+
+TEST_CASE("memory census: the state is held once, in the records through fused steps and in the store otherwise") {
+  Simulation sim = testing::falling_pile(300);
+  Simulation twin = testing::falling_pile(300);
+  sim.setup();
+  twin.setup();
+  for (int s = 0; s < 100; ++s) sim.advance(), twin.advance();
+  const std::size_t n = sim.grains.size();
+  auto store_holds_state = [&](bool yes) {
+    const std::size_t want = yes ? n : 0;
+    CHECK(sim.grains.x.size() == want);
+    CHECK(sim.grains.vz.size() == want);
+    CHECK(sim.grains.wy.size() == want);
+    CHECK(sim.grains.fx.size() == want);
+    CHECK(sim.grains.tz.size() == want);
+    CHECK(sim.grains.x_built.size() == want);
+    CHECK(sim.list.flow.grain_vx.size() == want);
+    CHECK(sim.list.flow.grain_az.size() == want);
+  };
+  store_holds_state(true);
+  CHECK(sim.records.bytes() == 0);
+  const std::int64_t builds_before = sim.list.builds();
+  for (int round = 0; round < 40 && sim.list.builds() < builds_before + 2; ++round) {  // fused steps, then a plain one
+    for (int s = 0; s < 400; ++s) {
+      sim.advance(false, nullptr, true);
+      store_holds_state(false);
+      CHECK(sim.records.pos3.size() > 3 * n);
+      CHECK(sim.records.next_rot3.size() > 3 * n);
+      CHECK(sim.records.built.size() * kGroupSize >= n);
+      twin.advance();
+    }
+    sim.advance();
+    twin.advance();
+    store_holds_state(true);
+    CHECK(sim.records.bytes() == 0);
+    // The same state as the twin's plain steps, bit for bit, build
+    // positions and per-grain flow included.
+    CHECK(sim.grains.x == twin.grains.x);
+    CHECK(sim.grains.vy == twin.grains.vy);
+    CHECK(sim.grains.wz == twin.grains.wz);
+    CHECK(sim.grains.fx == twin.grains.fx);
+    CHECK(sim.grains.tz == twin.grains.tz);
+    CHECK(sim.grains.z_built == twin.grains.z_built);
+    CHECK(sim.list.flow.grain_vx == twin.list.flow.grain_vx);
+    CHECK(sim.list.builds() == twin.list.builds());
+  }
+  CHECK(sim.list.builds() >= builds_before + 2);  // the rounds went through list builds
 }
 
 TEST_CASE("memory census: the arena's resident bytes rise with the pages a block touches and fall when it is freed") {
