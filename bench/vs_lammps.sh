@@ -58,10 +58,21 @@ load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 now() { date +%s.%N; }
 declare -A wall loop
 ke_pf=() ke_lmp=()
+# The 1-thread / 1-rank runs of both codes on the same CPU (PIN_CPU, default
+# the last; PIN_CPU=none: wherever the system puts them): the two vCPUs of
+# the shared machines here run the kernel at different speeds (session 16:
+# 2.9 s on cpu0 against 2.3 s on cpu1 for the same run, for LAMMPS 4.1 against
+# 3.1 to 3.8 s), so an unpinned 1-thread ratio says which CPU each landed on.
+pin_cpu=${PIN_CPU:-$(( $(nproc) - 1 ))}
+pinned() {  # pinned THREADS COMMAND...: the command, on pin_cpu if THREADS is 1
+  if [[ $1 == 1 && $pin_cpu != none ]] && command -v taskset > /dev/null; then shift; taskset -c "$pin_cpu" "$@"
+  else shift; "$@"; fi
+}
+mpi_bind() { [[ $1 == 1 && $pin_cpu != none ]] && echo "--bind-to none"; }  # (else Open MPI binds the rank itself)
 for p in $(seq "$pairs"); do
   for threads in 1 2; do
     t0=$(now)
-    OMP_NUM_THREADS=$threads "$plugflow" run "$work/scene.toml" -o "$work/pf" --overwrite --threads "$threads" > "$work/pf.out" 2>&1 \
+    OMP_NUM_THREADS=$threads pinned "$threads" "$plugflow" run "$work/scene.toml" -o "$work/pf" --overwrite --threads "$threads" > "$work/pf.out" 2>&1 \
       || { cat "$work/pf.out" >&2; exit 1; }
     t1=$(now)
     wall[plugflow_$threads]+=" $(calc "$t1 - $t0")"
@@ -73,7 +84,8 @@ o = h5py.File('$work/pf/dump.h5', 'r')['observables']
 assert o['kinetic_translational']['step'][-1] == $steps
 print('%.10g' % (o['kinetic_translational']['value'][-1] + o['kinetic_rotational']['value'][-1]))")
     t0=$(now)
-    (cd "$work" && OMP_NUM_THREADS=1 mpirun --allow-run-as-root -np "$threads" lmp -in "in_$threads.lmp" -log none > lmp.out 2>&1) \
+    # shellcheck disable=SC2046
+    (cd "$work" && OMP_NUM_THREADS=1 pinned "$threads" mpirun --allow-run-as-root $(mpi_bind "$threads") -np "$threads" lmp -in "in_$threads.lmp" -log none > lmp.out 2>&1) \
       || { cat "$work/lmp.out" >&2; exit 1; }
     t1=$(now)
     wall[lammps_$threads]+=" $(calc "$t1 - $t0")"
@@ -89,6 +101,7 @@ out="$root/bench/results/vs_lammps_$name.txt"
 mkdir -p "$root/bench/results"
 {
   machine
+  echo "# 1 thread / 1 rank pinned to cpu $pin_cpu (PIN_CPU)"
   echo "# LAMMPS $(lmp -h | sed -n 's/.*Simulator - //p' | head -1), $(mpirun --version 2>&1 | head -1)"
   echo "# state: $state ($total grains, $mobile mobile), $steps steps from it, theta = $angle, A = 0, gamma_t = ${GAMMA_T:-0}, dt = 1e-4, skin 0.1"
   echo "# alternating runs (plugflow 1, lammps 1, plugflow 2, lammps 2) x $pairs; medians; grain-steps/s = mobile grains x steps / loop time"
