@@ -107,13 +107,12 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // Then, per grain: gravity, the total force and torque, the work of each
 // part over the trapezoid halves that meet at this evaluation (pass 4; the
 // sum over grains of F_part,i . dx_i equals the sum over pairs of F_part .
-// (dx_i - dx_j)), the closing half kick and, with ForceRequest::drift_next,
-// the next step's opening kick and drift. The group's own grains and its
-// partners come from the records (GrainRecords; the evaluation before the
-// first step, !kAdvance, reads the store instead); the fused step writes
-// the next records only (the store stays behind them), any other
-// evaluation the store's x, v and w. No
-// group waits for another: the threads take contiguous shares of the
+// (dx_i - dx_j)) and, with ForceRequest::drift_next, the closing half kick
+// and the next step's opening kick and drift. The fused step reads the
+// group's own grains and its partners from the records (GrainRecords) and
+// writes the next records only (the store stays behind them); any other
+// evaluation reads the store, writes its forces, and kicks its v and w
+// once every group is done (kick_store). No group waits for another: the threads take contiguous shares of the
 // blocks of groups (each core keeps its share in cache), sized by the time
 // each took on the last calls (WorkSplit: the base's blocks cost more);
 // a thread done with its share takes the other's last blocks (ShareClaims:
@@ -127,10 +126,10 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // kAdvance and a kick), so that the fused step's code has no test of it.
 template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform, bool kAdvance, bool kFused>
 class Kernel {
-  // The evaluation before the first step (no history step) reads the store
-  // itself, not records: the state then is in the store alone, beside the
-  // step-0 frame's virial (72 B per grain), which would otherwise set the
-  // peak of a run (bench/README.md, session 15).
+  // An evaluation that is not fused reads the store itself, not records:
+  // the state is then in the store alone (a thermo row, a dump frame with
+  // its virial, 72 B per grain, or the evaluation before the first step,
+  // would otherwise hold it twice: bench/README.md, sessions 15 and 16).
   static constexpr bool kFromStore = !kFused;
 
  public:

@@ -18,8 +18,8 @@
 // The state is held twice at no time, so that the peak is that of one
 // copy (bench/README.md, sessions 15 and 16):
 //   - the fused step holds the records, current and next, and the build
-//     reference. The store's x, v, w, f and t are released
-//     (GrainStore::release_kinematics, release_forces), and so are what
+//     reference. The store's x, v, w, f and t are released (the force
+//     kernel, GrainStore::release_forces), and so are what
 //     the build reference copies, the store's build positions and the
 //     flow's per-grain values (GrainStore::release_build_positions,
 //     FlowReference::release_grain_flow). The first fused step of a run

@@ -17,8 +17,6 @@ void release_all(Arrays&... a) {
 }
 }  // namespace
 
-void GrainStore::release_kinematics() { release_all(x, y, z, vx, vy, vz, wx, wy, wz); }
-
 void GrainStore::release_forces() { release_all(fx, fy, fz, tx, ty, tz); }
 
 void GrainStore::release_build_positions() { release_all(x_built, y_built, z_built); }
@@ -26,12 +24,6 @@ void GrainStore::release_build_positions() { release_all(x_built, y_built, z_bui
 void GrainStore::restore_motion() {
   const std::size_t n = size();
   for (AlignedVector<double>* a : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz})
-    if (a->size() != n) a->resize(n);
-}
-
-void GrainStore::restore_kinematics() {
-  const std::size_t n = size();
-  for (AlignedVector<double>* a : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz})
     if (a->size() != n) a->resize(n);
 }
 

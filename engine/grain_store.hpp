@@ -48,13 +48,12 @@ struct GrainStore {
   }
 
   // While the fused step keeps the state in GrainRecords, the kinematics
-  // (x, v, w) and the last evaluation's forces (f, t) are released: 120 B
+  // (x, v, w; the kernel releases them array by array as it packs the
+  // records) and the last evaluation's forces (f, t) are released: 120 B
   // per grain that nothing reads there (grain_records.hpp says when). They
   // are sized again, to zeros, before anything reads or writes them.
-  void release_kinematics();  // x, y, z, vx ... wz
   void release_forces();      // fx ... tz
-  void restore_motion();      // both, to size()
-  void restore_kinematics();  // x, v and w only: a list build needs them, not the forces
+  void restore_motion();      // x to t, to size()
   bool kinematics_released() const { return x.size() != size(); }
   // x_built, y_built, z_built: the fused step holds them in its build
   // reference (GrainRecords::built), which gives them back when it is
