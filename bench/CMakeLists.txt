@@ -6,6 +6,9 @@ target_link_libraries(make_synthetic_dump PRIVATE plugflow_io)
 add_executable(head_on head_on.cpp)
 target_link_libraries(head_on PRIVATE plugflow_engine)
 add_executable(machine_peak machine_peak.cpp)
+add_executable(core_to_core core_to_core.cpp)
+find_package(Threads REQUIRED)
+target_link_libraries(core_to_core PRIVATE Threads::Threads)
 target_compile_options(machine_peak PRIVATE -Wno-uninitialized)  # GCC 12 header false positive in _mm512_reduce_add_pd
 # kernel_ab: this tree's force kernel against another tree's, in one process
 # (bench/kernel_ab.cpp). Configure with -DPLUGFLOW_AB_DIR=/path/to/other/tree.
