@@ -210,20 +210,20 @@ class Kernel {
           for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.pos3.data(), g_.x, g_.y, g_.z);
 #pragma omp single
           {
-            release_arrays(g_.x, g_.y, g_.z);
+            g_.release_positions();
             rec.vel3.resize(record_doubles);
           }
 #pragma omp for schedule(static)
           for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.vel3.data(), g_.vx, g_.vy, g_.vz);
 #pragma omp single
           {
-            release_arrays(g_.vx, g_.vy, g_.vz);
+            g_.release_velocities();
             rec.rot3.resize(record_doubles);
           }
 #pragma omp for schedule(static)
           for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.rot3.data(), g_.wx, g_.wy, g_.wz);
 #pragma omp single
-          release_arrays(g_.wx, g_.wy, g_.wz);
+          g_.release_spins();
 #pragma omp for schedule(static)
           for (std::size_t G = 0; G < groups; ++G) pack_build_reference(G);
 #pragma omp single
@@ -362,9 +362,6 @@ class Kernel {
       b.ay[l] = in ? flow.grain_ay[i0 + l] : 0.0f;
       b.az[l] = in ? flow.grain_az[i0 + l] : 0.0f;
     }
-  }
-  static void release_arrays(AlignedVector<double>& a, AlignedVector<double>& b, AlignedVector<double>& c) {
-    for (AlignedVector<double>* v : {&a, &b, &c}) AlignedVector<double>().swap(*v);
   }
 
   static void put3(AlignedVector<double>& x, AlignedVector<double>& y, AlignedVector<double>& z, std::size_t i0,

@@ -17,6 +17,12 @@ void release_all(Arrays&... a) {
 }
 }  // namespace
 
+void GrainStore::release_positions() { release_all(x, y, z); }
+
+void GrainStore::release_velocities() { release_all(vx, vy, vz); }
+
+void GrainStore::release_spins() { release_all(wx, wy, wz); }
+
 void GrainStore::release_forces() { release_all(fx, fy, fz, tx, ty, tz); }
 
 void GrainStore::release_build_positions() { release_all(x_built, y_built, z_built); }

@@ -48,10 +48,13 @@ struct GrainStore {
   }
 
   // While the fused step keeps the state in GrainRecords, the kinematics
-  // (x, v, w; the kernel releases them array by array as it packs the
-  // records) and the last evaluation's forces (f, t) are released: 120 B
-  // per grain that nothing reads there (grain_records.hpp says when). They
-  // are sized again, to zeros, before anything reads or writes them.
+  // (x, v, w; the kernel releases them one vector at a time as it packs
+  // the records) and the last evaluation's forces (f, t) are released: 120
+  // B per grain that nothing reads there (grain_records.hpp says when).
+  // They are sized again, to zeros, before anything reads or writes them.
+  void release_positions();   // x, y, z
+  void release_velocities();  // vx, vy, vz
+  void release_spins();       // wx, wy, wz
   void release_forces();      // fx ... tz
   void restore_motion();      // x to t, to size()
   bool kinematics_released() const { return x.size() != size(); }
