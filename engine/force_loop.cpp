@@ -225,7 +225,7 @@ class Kernel {
 #pragma omp single
           g_.release_spins();
 #pragma omp for schedule(static)
-          for (std::size_t G = 0; G < groups; ++G) pack_build_reference(G);
+          for (std::size_t G = 0; G < groups; ++G) rec.pack_build_reference(G, g_, list_.flow);
 #pragma omp single
           {
             g_.release_build_positions();  // in the build reference now, as the flow's per-grain values
@@ -343,25 +343,6 @@ class Kernel {
     const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g_.size() - i0);
     put_records(records, i0, valid, lanes(a.data(), i0, valid, 0.0), lanes(b.data(), i0, valid, 0.0),
                 lanes(c.data(), i0, valid, 0.0));
-  }
-  // Group G's build reference, from the store and the list's flow.
-  void pack_build_reference(std::size_t G) {
-    const GrainStore& g = g_;
-    const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
-    BuildReference& b = rec_.built[G];
-    const FlowReference& flow = list_.flow;
-    for (std::size_t l = 0; l < simd8::kLanes; ++l) {
-      const bool in = l < valid;  // lanes past the end: 0, as the arrays' lanes() gave them
-      b.x[l] = in ? g.x_built[i0 + l] : 0.0;
-      b.y[l] = in ? g.y_built[i0 + l] : 0.0;
-      b.z[l] = in ? g.z_built[i0 + l] : 0.0;
-      b.vx[l] = in ? flow.grain_vx[i0 + l] : 0.0f;
-      b.vy[l] = in ? flow.grain_vy[i0 + l] : 0.0f;
-      b.vz[l] = in ? flow.grain_vz[i0 + l] : 0.0f;
-      b.ax[l] = in ? flow.grain_ax[i0 + l] : 0.0f;
-      b.ay[l] = in ? flow.grain_ay[i0 + l] : 0.0f;
-      b.az[l] = in ? flow.grain_az[i0 + l] : 0.0f;
-    }
   }
 
   static void put3(AlignedVector<double>& x, AlignedVector<double>& y, AlignedVector<double>& z, std::size_t i0,

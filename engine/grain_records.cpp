@@ -72,6 +72,23 @@ void GrainRecords::release_next(GrainStore& g, FlowReference& flow) {
   valid = false;  // the next fused step packs them all again
 }
 
+void GrainRecords::pack_build_reference(std::size_t G, const GrainStore& g, const FlowReference& flow) {
+  const std::size_t i0 = G * simd8::kLanes, valid_lanes = std::min<std::size_t>(simd8::kLanes, g.size() - i0);
+  BuildReference& b = built[G];
+  for (std::size_t l = 0; l < simd8::kLanes; ++l) {
+    const bool in = l < valid_lanes;  // lanes past the end: 0, as the kernel's loads of the arrays give them
+    b.x[l] = in ? g.x_built[i0 + l] : 0.0;
+    b.y[l] = in ? g.y_built[i0 + l] : 0.0;
+    b.z[l] = in ? g.z_built[i0 + l] : 0.0;
+    b.vx[l] = in ? flow.grain_vx[i0 + l] : 0.0f;
+    b.vy[l] = in ? flow.grain_vy[i0 + l] : 0.0f;
+    b.vz[l] = in ? flow.grain_vz[i0 + l] : 0.0f;
+    b.ax[l] = in ? flow.grain_ax[i0 + l] : 0.0f;
+    b.ay[l] = in ? flow.grain_ay[i0 + l] : 0.0f;
+    b.az[l] = in ? flow.grain_az[i0 + l] : 0.0f;
+  }
+}
+
 void GrainRecords::release() {
   if (store_behind) throw std::logic_error("GrainRecords::release: the store is behind its records");
   for (AlignedVector<double>* v : {&pos3, &vel3, &rot3, &next_pos3, &next_vel3, &next_rot3})

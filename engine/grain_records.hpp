@@ -71,6 +71,10 @@ struct GrainRecords {
   // released them; the records are then no longer current, so valid
   // records always have both.
   void release_next(GrainStore& g, FlowReference& flow);
+  // Group G's build reference from the store's build positions and the
+  // flow's per-grain values (built sized to the groups first); lanes past
+  // the last grain get 0. release_next() undoes it.
+  void pack_build_reference(std::size_t G, const GrainStore& g, const FlowReference& flow);
   // Frees the buffers (they are packed again from the store on the next
   // evaluation); the store must not be behind (so it has everything the
   // build reference holds).
