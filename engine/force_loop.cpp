@@ -1,5 +1,6 @@
 #include "engine/force_loop.hpp"
 #include "engine/integrator.hpp"
+#include "engine/next_records.hpp"
 #include "engine/parallel.hpp"
 #include "engine/simd8.hpp"
 #include "engine/work_split.hpp"
@@ -8,8 +9,10 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstring>
+#include <memory>
 #include <stdexcept>
 #include <type_traits>
 #include <utility>
@@ -46,6 +49,16 @@ struct ForceScratch {
   GrainRecords records;
   WorkSplit split;                             // the threads' shares of the blocks
   ShareClaims claims;                          // and who takes which block of them
+  std::vector<NextRecords> next;               // per team thread: the fused step's next records, until written in place
+  // Per block: the call that last ran it (the fused step writes a block's
+  // next records over its current ones once every block that reads them
+  // is done).
+  struct alignas(64) DoneMark {
+    std::atomic<std::uint64_t> mark{0};  // a line each: the other thread polls them (NextRecords::write_read_held)
+  };
+  std::unique_ptr<DoneMark[]> done;
+  std::size_t done_blocks = 0;
+  std::uint64_t calls = 0;
 };
 
 // One per calling thread (the OpenMP team works inside one call).
@@ -173,12 +186,20 @@ class Kernel {
     // and w, and the build positions and per-grain flow its build
     // reference copies. Any other evaluation reads and writes the store
     // alone: the records go back to it and are released.
+    const bool in_place = kFused && n >= records_in_place_from();
+    if (!in_place && !scratch_.next.empty()) std::vector<NextRecords>().swap(scratch_.next);  // (a smaller store)
     if constexpr (kFused) {
+      if (in_place && list_.reader_first.size() != groups) list_.find_readers();  // (a list that was not built)
       if (!records_current) {
         g_.release_forces();
         rec.pos3.resize(record_doubles);  // (the others as their arrays are released)
       }
       rec.built.resize(groups);
+      // The second copy of the records only where they are not written in place.
+      for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) {
+        if (in_place) AlignedVector<double>().swap(*v);
+        else if (records_current) v->resize(record_doubles);  // (else once the store's arrays are released)
+      }
     } else {
       rec.write_back(g_, list_.flow);  // (if the store is behind)
       rec.release();
@@ -186,6 +207,7 @@ class Kernel {
     }
     // The mean-flow reference after this evaluation's drift, since the
     // build and over the step (FlowReference::spread).
+    const std::uint64_t call = ++scratch_.calls;
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
     shift_ca_ = FlowReference::since_build_a(list_.flow.drifts + 1, req_.dt);
     step_ca_ = shift_ca_ - FlowReference::since_build_a(list_.flow.drifts, req_.dt);
@@ -200,6 +222,14 @@ class Kernel {
           scratch_.rows.resize(omp_get_num_threads());
         for (std::vector<ContactRow>& r : scratch_.rows)
           if (r.size() < deepest) r.resize(deepest);
+        if (in_place) {
+          if (scratch_.next.size() < static_cast<std::size_t>(omp_get_num_threads()))
+            scratch_.next.resize(omp_get_num_threads());
+          if (scratch_.done_blocks < blocks) {
+            scratch_.done = std::make_unique<ForceScratch::DoneMark[]>(blocks);  // (zeros: no call yet)
+            scratch_.done_blocks = blocks;
+          }
+        }
       }
       if constexpr (kFused) {
         if (!records_current) {  // every thread reads every other's: a barrier at the end
@@ -230,30 +260,81 @@ class Kernel {
           {
             g_.release_build_positions();  // in the build reference now, as the flow's per-grain values
             list_.flow.release_grain_flow();
-            for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
+            if (!in_place)
+              for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) v->resize(record_doubles);
           }
         }
       }
       const int me = omp_get_thread_num();
       ContactRow* rows = scratch_.rows[me].data();
-      auto run_block = [&](std::size_t b) {
+      auto run_block = [&](std::size_t b, const RecordsOut& out) {
         LaneTally t;
         std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
         for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G)
-          group(G, t, ended, rows);
+          group(G, t, ended, rows, out);
         scratch_.partial[b] = t.sum();
+      };
+      // In place (the fused step on a large store, records_in_place_from),
+      // a block's next records wait in `next` until nothing reads its
+      // current ones, and are then written over them. The threads then run
+      // their shares in order, the even ones of a pair down from its end
+      // and the odd ones up from its start: the two start where their
+      // shares meet and end far apart, so that the blocks both read are
+      // done (and their next records written) early in the step, not left
+      // to its end. Otherwise each runs its share up, and the next records
+      // go to the second copy (GrainRecords::next_pos3 ...).
+      const int team = omp_get_num_threads();
+      const auto runs_down = [team, in_place](int t) { return in_place && t % 2 == 0 && t + 1 < team; };
+      const Sweep sweep{scratch_.split.first(me), scratch_.split.last(me), runs_down(me)};
+      NextRecords* next = nullptr;
+      if (in_place) {
+        next = &scratch_.next[me];
+        next->prepare((kBlockGroups - 1 + list_.readers_ahead) / kBlockGroups + 2, kBlockGroups * simd8::kLanes);
+      }
+      const RecordsOut second_copy{rec.next_pos3.data(), rec.next_vel3.data(), rec.next_rot3.data(), 0};
+      ForceScratch::DoneMark* done = scratch_.done.get();
+      const auto put = [&](std::size_t c, const double* slot) { put_block(c, slot, *next); };
+      const auto all_done = [&](std::size_t first, std::size_t last) {  // blocks first .. last
+        for (std::size_t c = first; c <= last; ++c)
+          if (done[c].mark.load(std::memory_order_acquire) != call) return false;
+        return true;
       };
       const double start = omp_get_wtime();
       std::size_t own = 0;
-      for (std::size_t b; (b = scratch_.claims.take_front(me)) != ShareClaims::kNone; ++own) run_block(b);
+      for (std::size_t b; (b = sweep.down ? scratch_.claims.take_back(me) : scratch_.claims.take_front(me)) !=
+                          ShareClaims::kNone;
+           ++own) {
+        if (in_place) {
+          const auto [readers_first, readers_last] = block_readers(b, groups);
+          run_block(b, in_slot(next->in_order(b, sweep, readers_first, readers_last), b, *next));
+          done[b].mark.store(call, std::memory_order_release);
+          next->done_in_order(sweep, b, put);
+          next->write_read_held(all_done, put);
+        } else {
+          run_block(b, second_copy);
+        }
+      }
       // The split steers by the time the whole share would have taken.
-      const std::size_t share = scratch_.split.last(me) - scratch_.split.first(me);
+      const std::size_t share = sweep.last - sweep.first;
       const double seconds = omp_get_wtime() - start;
       scratch_.split.record(me, own > 0 ? seconds * static_cast<double>(share) / static_cast<double>(own) : seconds);
-      const int team = omp_get_num_threads();
-      for (int other = 1; other < team; ++other)
-        for (std::size_t b; (b = scratch_.claims.take_back((me + other) % team)) != ShareClaims::kNone;) run_block(b);
-      if constexpr (!kFused) {
+      // Then the other shares' far ends.
+      for (int step = 1; step < team; ++step) {
+        const int other = (me + step) % team;
+        for (std::size_t b; (b = runs_down(other) ? scratch_.claims.take_front(other)
+                                                  : scratch_.claims.take_back(other)) != ShareClaims::kNone;) {
+          if (in_place) {
+            const auto [readers_first, readers_last] = block_readers(b, groups);
+            run_block(b, in_slot(next->held(b, readers_first, readers_last), b, *next));
+            done[b].mark.store(call, std::memory_order_release);
+          } else {
+            run_block(b, second_copy);
+          }
+        }
+      }
+      if (in_place) {
+        next->write_when_read(all_done, put);
+      } else if constexpr (!kFused) {
         if (req_.kick) {  // once no group reads the store's v and w any more
 #pragma omp barrier
 #pragma omp for schedule(static)
@@ -267,7 +348,7 @@ class Kernel {
     rec.valid = kFused;
     rec.store_behind = kFused;
     rec.n = n;
-    if constexpr (kFused) {
+    if (kFused && !in_place) {
       std::swap(rec.pos3, rec.next_pos3);
       std::swap(rec.vel3, rec.next_vel3);
       std::swap(rec.rot3, rec.next_rot3);
@@ -289,6 +370,35 @@ class Kernel {
   }
 
  private:
+  // Where a block's next records go: grain i's at pos + 3 (i - first) and
+  // the same in vel and rot.
+  struct RecordsOut {
+    double *pos = nullptr, *vel = nullptr, *rot = nullptr;
+    std::size_t first = 0;
+  };
+  // In a NextRecords slot for block b.
+  static RecordsOut in_slot(double* slot, std::size_t b, const NextRecords& next) {
+    return {slot, slot + next.part(), slot + 2 * next.part(), b * kBlockGroups * simd8::kLanes};
+  }
+  // The first and last block whose groups read block b's records.
+  std::pair<std::size_t, std::size_t> block_readers(std::size_t b, std::size_t groups) const {
+    std::uint32_t first = ~std::uint32_t{0}, last = 0;
+    for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G) {
+      first = std::min(first, list_.reader_first[G]);
+      last = std::max(last, list_.reader_last[G]);
+    }
+    return {first / kBlockGroups, last / kBlockGroups};
+  }
+  // Block c's next records from their slot over its current ones.
+  void put_block(std::size_t c, const double* slot, const NextRecords& next) {
+    const std::size_t first = c * kBlockGroups * simd8::kLanes;
+    const std::size_t count = simd8::kRecord * (std::min(g_.size(), first + kBlockGroups * simd8::kLanes) - first);
+    const std::size_t at = simd8::kRecord * first, part = next.part();
+    std::memcpy(rec_.pos3.data() + at, slot, count * sizeof(double));
+    std::memcpy(rec_.vel3.data() + at, slot + part, count * sizeof(double));
+    std::memcpy(rec_.rot3.data() + at, slot + 2 * part, count * sizeof(double));
+  }
+
   // Lanes i0 .. i0+7 of a per-grain array (lanes past the end get `fill`).
   static V lanes(const double* p, std::size_t i0, std::size_t valid, double fill) {
     if (valid == simd8::kLanes) return simd8::load(p + i0);
@@ -487,7 +597,9 @@ class Kernel {
     put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
   }
 
-  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended, ContactRow* __restrict rows) {
+  // out (the fused step): where G's next records go.
+  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended, ContactRow* __restrict rows,
+             const RecordsOut& out) {
     GrainStore& g = g_;
     NeighbourList& list = list_;
     const std::size_t n = g.size();
@@ -797,9 +909,9 @@ class Kernel {
         nwz = live ? fma(kick_i, tz, nwz) : nwz;
         const V x1 = live ? fma(step, nvx, xi) : xi, y1 = live ? fma(step, nvy, yi) : yi,
                 z1 = live ? fma(step, nvz, zi) : zi;
-        put_records(rec_.next_pos3.data(), i0, valid, x1, y1, z1);
-        put_records(rec_.next_vel3.data(), i0, valid, nvx, nvy, nvz);
-        put_records(rec_.next_rot3.data(), i0, valid, nwx, nwy, nwz);
+        put_records(out.pos, i0 - out.first, valid, x1, y1, z1);
+        put_records(out.vel, i0 - out.first, valid, nvx, nvy, nvz);
+        put_records(out.rot, i0 - out.first, valid, nwx, nwy, nwz);
         const BuildReference& built = rec_.built[G];
         const V dx = x1 - simd8::load(built.x), dy = y1 - simd8::load(built.y), dz = z1 - simd8::load(built.z);
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
@@ -906,9 +1018,18 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
       list.one_kind(), request.advance_history);
 }
 
+namespace {
+std::size_t in_place_from = kRecordsInPlaceFrom;
+}
+
+std::size_t records_in_place_from() { return in_place_from; }
+void set_records_in_place_from(std::size_t grains) { in_place_from = grains; }
+
 void release_force_buffers() {
   ForceScratch& s = force_scratch();
   s.records.release();
+  std::vector<std::vector<ContactRow>>().swap(s.rows);  // (sized to the deepest group of the list they served)
+  std::vector<NextRecords>().swap(s.next);
   huge_pages::return_memory();  // else the freed buffers stay resident in huge pages partly in use
 }
 
@@ -917,6 +1038,7 @@ std::size_t force_buffer_bytes() {
   std::size_t bytes = 0;
   bytes += s.records.bytes();
   for (const std::vector<ContactRow>& r : s.rows) bytes += r.capacity() * sizeof(ContactRow);
+  for (const NextRecords& r : s.next) bytes += r.bytes();
   return bytes;
 }
 

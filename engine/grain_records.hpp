@@ -52,7 +52,7 @@ struct alignas(64) BuildReference {
 };
 
 struct GrainRecords {
-  AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;
+  AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;  // next_*: empty where the fused step writes in place (records_in_place_from)
   AlignedVector<BuildReference> built;  // per group; packed with the records when they are not current
   std::size_t n = 0;          // grains the records were written for
   bool valid = false;         // they hold the store's state (or the state the store is behind)

@@ -448,8 +448,27 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
     take_blocks();
     each(put_values);
   }
+  find_readers();
   ++builds_;
   reordered_ = false;
+}
+
+void NeighbourList::find_readers() {
+  const std::size_t n = count.size(), group_count = groups();
+  reader_first.resize(group_count);
+  reader_last.resize(group_count);
+  for (std::size_t G = 0; G < group_count; ++G) reader_first[G] = reader_last[G] = static_cast<std::uint32_t>(G);
+  // Serial: 1.6 million slots on the 125000-grain slab, a few ms a build.
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto reader = static_cast<std::uint32_t>(i / kGroupSize);
+    for (std::size_t k = 0; k < count[i]; ++k) {
+      const std::size_t read = neighbour[slot(i, k)] / kGroupSize;
+      reader_first[read] = std::min(reader_first[read], reader);
+      reader_last[read] = std::max(reader_last[read], reader);
+    }
+  }
+  readers_ahead = 0;
+  for (std::size_t G = 0; G < group_count; ++G) readers_ahead = std::max<std::size_t>(readers_ahead, reader_last[G] - G);
 }
 
 std::size_t NeighbourList::slot_count() const {

@@ -143,6 +143,16 @@ class NeighbourList {
   std::size_t held_count() const { return held_count(0, count.size()); }
   std::size_t held_count(std::size_t first, std::size_t last) const;  // of grains first .. last - 1
 
+  // Which groups read each group's grains in an evaluation: per group G,
+  // the first and the last group with a grain that lists one of G's
+  // (G itself included; frozen grains list nothing but are read), and
+  // the furthest any reader is ahead of the group it reads (the fused
+  // step writes its next records over the current ones once every reader
+  // of a block is done: NextRecords, force_loop.cpp). Each build finds them.
+  AlignedVector<std::uint32_t> reader_first, reader_last;
+  std::size_t readers_ahead = 0;  // the largest reader_last[G] - G
+  void find_readers();
+
   std::int64_t builds() const { return builds_; }
   void set_builds(std::int64_t n) { builds_ = n; }
   std::size_t groups() const { return group_offset.empty() ? 0 : group_offset.size() - 1; }

@@ -9,6 +9,7 @@
 #include <optional>
 #include <random>
 
+#include "engine/force_loop.hpp"
 #include "engine/parallel.hpp"
 #include "sim_fixtures.hpp"
 
@@ -249,4 +250,59 @@ TEST_CASE("determinism: a simulation copied between two fused steps runs on as t
   parallel_threshold() = threshold;
   REQUIRE(s.size() == alone.size());
   CHECK(std::equal(s.begin(), s.end(), alone.begin()));
+}
+
+// The fused step writes its next records over the current ones once no
+// block reads them any more (NextRecords, on large stores) or into a
+// second copy (small ones): forced either way on a pile of 12 blocks, the
+// runs must be bitwise the same on 1 and 2 threads. On 2 threads each
+// share has blocks read from the other's, the first thread runs its share
+// down and the second up, and whichever is done first takes blocks from
+// the other's far end.
+TEST_CASE("determinism: the fused step's records written in place give bitwise the run of a second copy") {
+  for (double cohesion : {0.0, 0.8}) {
+    CAPTURE(cohesion);
+    auto run = [&](int threads, bool in_place) {
+      omp_set_num_threads(threads);
+      const std::size_t threshold = parallel_threshold(), in_place_from = records_in_place_from();
+      parallel_threshold() = 0;
+      set_records_in_place_from(in_place ? 0 : ~std::size_t{0});
+      Simulation sim = falling_pile(3000, cohesion, 12.0);
+      sim.settings.skin = 0.02;  // rebuilds every few dozen steps: the fused drift decides them
+      std::mt19937_64 random(11);  // shaken: the nearly touching grains collide within steps
+      std::uniform_real_distribution<double> u(-1.0, 1.0);
+      for (std::size_t i = 0; i < sim.grains.size(); ++i) {
+        if (sim.grains.frozen[i]) continue;
+        sim.grains.vx[i] = 2.0 * u(random);
+        sim.grains.vy[i] = 2.0 * u(random);
+        sim.grains.vz[i] = 2.0 * u(random);
+        sim.grains.wx[i] = 4.0 * u(random);
+      }
+      sim.setup();
+      for (std::int64_t k = 1; k <= 600; ++k) {
+        const bool plain = k == 600 || k % 50 == 0;
+        sim.advance(k == 600, nullptr, !plain);
+        if (!plain) {
+          CHECK(sim.records.next_pos3.empty() == in_place);  // the path asked for ran
+          CHECK(sim.records.pos3.size() > 3 * sim.grains.size());
+        }
+      }
+      CHECK(sim.list.builds() >= 5);
+      CHECK(20 * sim.observe().contacts > static_cast<std::int64_t>(sim.grains.mobile_count()));  // colliding: 296 and 376 at the end
+      std::vector<double> s = final_state(sim);
+      omp_set_num_threads(omp_get_num_procs());
+      parallel_threshold() = threshold;
+      set_records_in_place_from(in_place_from);
+      return s;
+    };
+    const std::vector<double> second_copy = run(1, false);
+    for (int threads : {1, 2}) {
+      CAPTURE(threads);
+      const std::vector<double> in_place = run(threads, true);
+      REQUIRE(in_place.size() == second_copy.size());
+      CHECK(std::equal(in_place.begin(), in_place.end(), second_copy.begin()));
+    }
+    const std::vector<double> two = run(2, false);
+    CHECK(std::equal(two.begin(), two.end(), second_copy.begin()));
+  }
 }

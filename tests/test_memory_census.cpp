@@ -81,7 +81,7 @@ TEST_CASE("memory census: the state is held once, in the records through fused s
       sim.advance(false, nullptr, true);
       store_holds_state(false);
       CHECK(sim.records.pos3.size() > 3 * n);
-      CHECK(sim.records.next_rot3.size() > 3 * n);
+      CHECK(sim.records.rot3.size() > 3 * n);
       CHECK(sim.records.built.size() * kGroupSize >= n);
       twin.advance();
     }

@@ -1,0 +1,159 @@
+#pragma once
+// Where the fused step's next records of a block of grains wait until no
+// group reads the block's current records any more, so that the step
+// writes them over the current ones in place (GrainRecords holds one copy
+// of the records, not two: 72 B per grain less, and on the 125000-grain
+// slab 72 B per grain-step less from memory, the next records' lines no
+// longer read for ownership; bench/README.md, session 17).
+//
+// A block's current records are read by the groups that list its grains
+// (NeighbourList::reader_first, reader_last: in cell order, a layer of
+// cells or so either side). Each thread runs its share of the blocks in
+// order, up or down (Sweep), and has its own NextRecords:
+//   - the blocks it runs in its share's order wait in a ring of slots;
+//     after each, those whose readers all lie between the share's start and
+//     this block (all run already, by this thread) are written
+//     (done_in_order). A block read from before its share's start waits to
+//     the end (held), and so does a ring slot's block when the slot is
+//     wanted again before it could go;
+//   - the blocks it takes from another thread's share are held;
+//   - once the thread has no more blocks to run, it writes each block
+//     that waits as soon as every block that reads it is done
+//     (write_when_read, by the blocks' done marks).
+// Which thread writes a block, and when, never changes what it writes.
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include <immintrin.h>
+
+#include "engine/aligned_vector.hpp"
+#include "engine/simd8.hpp"
+
+namespace plugflow {
+
+// A thread's share of the blocks [first, last), run from its start: up
+// from first, or down from last - 1.
+struct Sweep {
+  std::size_t first = 0, last = 0;
+  bool down = false;
+  // Block b's readers [readers_first, readers_last] are all in the part of
+  // the share up to and including b, in its order.
+  bool all_run(std::size_t b, std::size_t readers_first, std::size_t readers_last) const {
+    return down ? readers_first >= b && readers_last < last : readers_first >= first && readers_last <= b;
+  }
+  // Some reader lies before the share's start, in its order: a block that
+  // cannot be written until the end.
+  bool read_from_before(std::size_t readers_first, std::size_t readers_last) const {
+    return down ? readers_last >= last : readers_first < first;
+  }
+};
+
+class NextRecords {
+ public:
+  static constexpr std::size_t kNone = ~std::size_t{0};
+
+  // Once per call, by the thread itself: `ring` slots (at least 1) for
+  // blocks of `block_grains` grains. Allocates only when they grow.
+  void prepare(std::size_t ring, std::size_t block_grains) {
+    block_grains_ = block_grains;
+    const std::size_t doubles = kParts * simd8::kRecord * block_grains;
+    if (ring_.size() != ring || slot_doubles_ != doubles) {
+      slot_doubles_ = doubles;
+      ring_.assign(ring, Waiting{});
+      ring_store_.assign(ring * doubles, 0.0);
+      for (AlignedVector<double>& h : held_store_) h.assign(doubles, 0.0);
+    }
+    held_.clear();
+  }
+
+  // The slot that block b's next records go to: pos at the slot, vel at
+  // slot + part(), rot at slot + 2 part(), the block's record i at 3 i.
+  // For a block of the thread's own share, run in its order, with its
+  // readers' blocks [readers_first, readers_last]:
+  double* in_order(std::size_t b, const Sweep& sweep, std::size_t readers_first, std::size_t readers_last) {
+    if (sweep.read_from_before(readers_first, readers_last)) return held(b, readers_first, readers_last);
+    const std::size_t r = b % ring_.size();
+    double* slot = ring_store_.data() + r * slot_doubles_;
+    if (ring_[r].block != kNone) {  // still read: it waits to the end, in a slot of its own
+      const Waiting& w = ring_[r];
+      double* keep = held(w.block, w.readers_first, w.readers_last);
+      std::copy(slot, slot + slot_doubles_, keep);
+    }
+    ring_[r] = Waiting{b, readers_first, readers_last};
+    return slot;
+  }
+  // For a block that waits to the end (taken from another thread's share).
+  double* held(std::size_t b, std::size_t readers_first, std::size_t readers_last) {
+    if (held_.size() == held_store_.size()) held_store_.emplace_back(slot_doubles_, 0.0);
+    held_.push_back(Waiting{b, readers_first, readers_last});
+    return held_store_[held_.size() - 1].data();
+  }
+  std::size_t part() const { return simd8::kRecord * block_grains_; }
+
+  // After block b, run in the share's order: write(c, slot) for each
+  // block waiting in the ring that no block still to run reads.
+  template <class Write>
+  void done_in_order(const Sweep& sweep, std::size_t b, Write&& write) {
+    for (std::size_t r = 0; r < ring_.size(); ++r) {
+      Waiting& w = ring_[r];
+      if (w.block == kNone || !sweep.all_run(b, w.readers_first, w.readers_last)) continue;
+      write(w.block, ring_store_.data() + r * slot_doubles_);
+      w.block = kNone;
+    }
+  }
+  // Between blocks: each held block whose readers read(first, last) says
+  // are all done (by any thread) is written.
+  template <class Read, class Write>
+  void write_read_held(Read&& read, Write&& write) {
+    std::size_t waiting = 0;
+    for (std::size_t h = 0; h < held_.size(); ++h) write_if_read(held_[h], held_store_[h].data(), read, write, waiting);
+  }
+  // Once the thread has no more blocks to run: each block that still
+  // waits, as soon as read(first, last) says the blocks that read it are
+  // all done (by any thread), spinning while none is.
+  template <class Read, class Write>
+  void write_when_read(Read&& read, Write&& write) {
+    for (std::size_t waiting = 1; waiting > 0;) {
+      waiting = 0;
+      bool wrote = false;
+      for (std::size_t r = 0; r < ring_.size(); ++r)
+        wrote |= write_if_read(ring_[r], ring_store_.data() + r * slot_doubles_, read, write, waiting);
+      for (std::size_t h = 0; h < held_.size(); ++h)
+        wrote |= write_if_read(held_[h], held_store_[h].data(), read, write, waiting);
+      if (waiting > 0 && !wrote) _mm_pause();
+    }
+    held_.clear();
+  }
+
+  std::size_t bytes() const {
+    std::size_t b = ring_store_.capacity() * sizeof(double);
+    for (const AlignedVector<double>& h : held_store_) b += h.capacity() * sizeof(double);
+    return b;
+  }
+
+ private:
+  static constexpr std::size_t kParts = 3;  // pos, vel, rot
+  struct Waiting {
+    std::size_t block = kNone, readers_first = 0, readers_last = 0;
+  };
+  template <class Read, class Write>
+  static bool write_if_read(Waiting& w, const double* slot, Read& read, Write& write, std::size_t& waiting) {
+    if (w.block == kNone) return false;
+    if (!read(w.readers_first, w.readers_last)) {
+      ++waiting;
+      return false;
+    }
+    write(w.block, slot);
+    w.block = kNone;
+    return true;
+  }
+  std::size_t block_grains_ = 0, slot_doubles_ = 0;
+  std::vector<Waiting> ring_;
+  AlignedVector<double> ring_store_;
+  std::vector<AlignedVector<double>> held_store_;  // kept between calls (a step allocates nothing once they suffice)
+  std::vector<Waiting> held_;                      // the blocks in held_store_[0 ..)
+};
+
+}  // namespace plugflow
