@@ -289,7 +289,7 @@ class Kernel {
       NextRecords* next = nullptr;
       if (in_place) {
         next = &scratch_.next[me];
-        next->prepare((kBlockGroups - 1 + list_.readers_ahead) / kBlockGroups + 2, kBlockGroups * simd8::kLanes);
+        next->prepare((kBlockGroups - 1 + list_.readers_reach) / kBlockGroups + 2, kBlockGroups * simd8::kLanes);
       }
       const RecordsOut second_copy{rec.next_pos3.data(), rec.next_vel3.data(), rec.next_rot3.data(), 0};
       ForceScratch::DoneMark* done = scratch_.done.get();
@@ -321,7 +321,10 @@ class Kernel {
       // Then the other shares' far ends.
       for (int step = 1; step < team; ++step) {
         const int other = (me + step) % team;
-        for (std::size_t b; (b = runs_down(other) ? scratch_.claims.take_front(other)
+        // (In place, only as many as there are slots to hold them: the
+        // owner runs the rest.)
+        for (std::size_t b; (!in_place || next->can_hold()) &&
+                            (b = runs_down(other) ? scratch_.claims.take_front(other)
                                                   : scratch_.claims.take_back(other)) != ShareClaims::kNone;) {
           if (in_place) {
             const auto [readers_first, readers_last] = block_readers(b, groups);

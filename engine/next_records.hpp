@@ -24,11 +24,13 @@
 #include <algorithm>
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
+#include <memory>
+#include <new>
 #include <vector>
 
 #include <immintrin.h>
 
-#include "engine/aligned_vector.hpp"
 #include "engine/simd8.hpp"
 
 namespace plugflow {
@@ -55,18 +57,28 @@ class NextRecords {
   static constexpr std::size_t kNone = ~std::size_t{0};
 
   // Once per call, by the thread itself: `ring` slots (at least 1) for
-  // blocks of `block_grains` grains. Allocates only when they grow.
+  // blocks of `block_grains` grains, and as many again, and 8, for blocks
+  // held to the end. Allocates only when they change.
   void prepare(std::size_t ring, std::size_t block_grains) {
     block_grains_ = block_grains;
     const std::size_t doubles = kParts * simd8::kRecord * block_grains;
     if (ring_.size() != ring || slot_doubles_ != doubles) {
       slot_doubles_ = doubles;
       ring_.assign(ring, Waiting{});
-      ring_store_.assign(ring * doubles, 0.0);
-      for (AlignedVector<double>& h : held_store_) h.assign(doubles, 0.0);
+      held_.clear();
+      held_slots_ = ring + 8;
+      held_.reserve(held_slots_);
+      // Ordinary pages, not the huge-page arena: the slots are few and
+      // stay in the core's caches, and a block of the arena would make
+      // whole 2 MiB pages resident around it.
+      store_.reset(static_cast<double*>(std::aligned_alloc(64, (ring + held_slots_) * doubles * sizeof(double))));
+      if (!store_) throw std::bad_alloc();
     }
     held_.clear();
   }
+  // Whether a block taken from another thread's share can be held (else
+  // the thread leaves it to its owner: memory stays bounded).
+  bool can_hold() const { return held_.size() < held_slots_; }
 
   // The slot that block b's next records go to: pos at the slot, vel at
   // slot + part(), rot at slot + 2 part(), the block's record i at 3 i.
@@ -75,20 +87,23 @@ class NextRecords {
   double* in_order(std::size_t b, const Sweep& sweep, std::size_t readers_first, std::size_t readers_last) {
     if (sweep.read_from_before(readers_first, readers_last)) return held(b, readers_first, readers_last);
     const std::size_t r = b % ring_.size();
-    double* slot = ring_store_.data() + r * slot_doubles_;
     if (ring_[r].block != kNone) {  // still read: it waits to the end, in a slot of its own
-      const Waiting& w = ring_[r];
-      double* keep = held(w.block, w.readers_first, w.readers_last);
-      std::copy(slot, slot + slot_doubles_, keep);
+      const Waiting w = ring_[r];
+      double* keep = held(w.block, w.readers_first, w.readers_last);  // (first: the slots may move)
+      std::copy(ring_slot(r), ring_slot(r) + slot_doubles_, keep);
     }
     ring_[r] = Waiting{b, readers_first, readers_last};
-    return slot;
+    return ring_slot(r);
   }
-  // For a block that waits to the end (taken from another thread's share).
+  // For a block that waits to the end: taken from another thread's share
+  // (only if can_hold()), or read from before its share's start, or moved
+  // from the ring. If the held slots are all taken (readers that reach
+  // further than the ring is long), they grow: the slots move, so a slot
+  // is valid until the next call of held() or in_order().
   double* held(std::size_t b, std::size_t readers_first, std::size_t readers_last) {
-    if (held_.size() == held_store_.size()) held_store_.emplace_back(slot_doubles_, 0.0);
+    if (!can_hold()) grow();
     held_.push_back(Waiting{b, readers_first, readers_last});
-    return held_store_[held_.size() - 1].data();
+    return held_slot(held_.size() - 1);
   }
   std::size_t part() const { return simd8::kRecord * block_grains_; }
 
@@ -99,7 +114,7 @@ class NextRecords {
     for (std::size_t r = 0; r < ring_.size(); ++r) {
       Waiting& w = ring_[r];
       if (w.block == kNone || !sweep.all_run(b, w.readers_first, w.readers_last)) continue;
-      write(w.block, ring_store_.data() + r * slot_doubles_);
+      write(w.block, ring_slot(r));
       w.block = kNone;
     }
   }
@@ -108,7 +123,7 @@ class NextRecords {
   template <class Read, class Write>
   void write_read_held(Read&& read, Write&& write) {
     std::size_t waiting = 0;
-    for (std::size_t h = 0; h < held_.size(); ++h) write_if_read(held_[h], held_store_[h].data(), read, write, waiting);
+    for (std::size_t h = 0; h < held_.size(); ++h) write_if_read(held_[h], held_slot(h), read, write, waiting);
   }
   // Once the thread has no more blocks to run: each block that still
   // waits, as soon as read(first, last) says the blocks that read it are
@@ -119,18 +134,16 @@ class NextRecords {
       waiting = 0;
       bool wrote = false;
       for (std::size_t r = 0; r < ring_.size(); ++r)
-        wrote |= write_if_read(ring_[r], ring_store_.data() + r * slot_doubles_, read, write, waiting);
+        wrote |= write_if_read(ring_[r], ring_slot(r), read, write, waiting);
       for (std::size_t h = 0; h < held_.size(); ++h)
-        wrote |= write_if_read(held_[h], held_store_[h].data(), read, write, waiting);
+        wrote |= write_if_read(held_[h], held_slot(h), read, write, waiting);
       if (waiting > 0 && !wrote) _mm_pause();
     }
     held_.clear();
   }
 
   std::size_t bytes() const {
-    std::size_t b = ring_store_.capacity() * sizeof(double);
-    for (const AlignedVector<double>& h : held_store_) b += h.capacity() * sizeof(double);
-    return b;
+    return (ring_.size() + held_slots_) * slot_doubles_ * sizeof(double);
   }
 
  private:
@@ -149,11 +162,23 @@ class NextRecords {
     w.block = kNone;
     return true;
   }
-  std::size_t block_grains_ = 0, slot_doubles_ = 0;
+  std::size_t block_grains_ = 0, slot_doubles_ = 0, held_slots_ = 0;
   std::vector<Waiting> ring_;
-  AlignedVector<double> ring_store_;
-  std::vector<AlignedVector<double>> held_store_;  // kept between calls (a step allocates nothing once they suffice)
-  std::vector<Waiting> held_;                      // the blocks in held_store_[0 ..)
+  double* ring_slot(std::size_t r) { return store_.get() + r * slot_doubles_; }
+  double* held_slot(std::size_t h) { return store_.get() + (ring_.size() + h) * slot_doubles_; }
+  void grow() {
+    const std::size_t slots = ring_.size() + 2 * held_slots_;
+    double* more = static_cast<double*>(std::aligned_alloc(64, slots * slot_doubles_ * sizeof(double)));
+    if (!more) throw std::bad_alloc();
+    std::copy(store_.get(), store_.get() + (ring_.size() + held_.size()) * slot_doubles_, more);
+    store_.reset(more);
+    held_slots_ *= 2;
+  }
+  struct Free {
+    void operator()(double* p) const { std::free(p); }
+  };
+  std::unique_ptr<double[], Free> store_;  // the ring's slots, then the held ones
+  std::vector<Waiting> held_;              // the held blocks, in the slots after the ring's
 };
 
 }  // namespace plugflow
