@@ -189,7 +189,7 @@ class Kernel {
     const bool in_place = kFused && n >= records_in_place_from();
     if (!in_place && !scratch_.next.empty()) std::vector<NextRecords>().swap(scratch_.next);  // (a smaller store)
     if constexpr (kFused) {
-      if (in_place && list_.reader_first.size() != groups) list_.find_readers();  // (a list that was not built)
+      if (in_place && list_.reader_first.size() != groups) list_.find_readers();  // (once per build)
       if (!records_current) {
         g_.release_forces();
         rec.pos3.resize(record_doubles);  // (the others as their arrays are released)
@@ -276,16 +276,10 @@ class Kernel {
       };
       // In place (the fused step on a large store, records_in_place_from),
       // a block's next records wait in `next` until nothing reads its
-      // current ones, and are then written over them. The threads then run
-      // their shares in order, the even ones of a pair down from its end
-      // and the odd ones up from its start: the two start where their
-      // shares meet and end far apart, so that the blocks both read are
-      // done (and their next records written) early in the step, not left
-      // to its end. Otherwise each runs its share up, and the next records
-      // go to the second copy (GrainRecords::next_pos3 ...).
+      // current ones, and are then written over them; otherwise they go to
+      // the second copy (GrainRecords::next_pos3 ...).
       const int team = omp_get_num_threads();
-      const auto runs_down = [team, in_place](int t) { return in_place && t % 2 == 0 && t + 1 < team; };
-      const Sweep sweep{scratch_.split.first(me), scratch_.split.last(me), runs_down(me)};
+      const Sweep sweep{scratch_.split.first(me), scratch_.split.last(me)};
       NextRecords* next = nullptr;
       if (in_place) {
         next = &scratch_.next[me];
@@ -301,38 +295,37 @@ class Kernel {
       };
       const double start = omp_get_wtime();
       std::size_t own = 0;
-      for (std::size_t b; (b = sweep.down ? scratch_.claims.take_back(me) : scratch_.claims.take_front(me)) !=
-                          ShareClaims::kNone;
-           ++own) {
+      for (std::size_t b; (b = scratch_.claims.take_front(me)) != ShareClaims::kNone; ++own) {
+        RecordsOut out = second_copy;
         if (in_place) {
           const auto [readers_first, readers_last] = block_readers(b, groups);
-          run_block(b, in_slot(next->in_order(b, sweep, readers_first, readers_last), b, *next));
+          out = in_slot(next->in_order(b, sweep, readers_first, readers_last), b, *next);
+        }
+        run_block(b, out);  // (one call: GCC then keeps the kernel inlined in one copy of run_block)
+        if (in_place) {
           done[b].mark.store(call, std::memory_order_release);
           next->done_in_order(sweep, b, put);
           next->write_read_held(all_done, put);
-        } else {
-          run_block(b, second_copy);
         }
       }
       // The split steers by the time the whole share would have taken.
       const std::size_t share = sweep.last - sweep.first;
       const double seconds = omp_get_wtime() - start;
       scratch_.split.record(me, own > 0 ? seconds * static_cast<double>(share) / static_cast<double>(own) : seconds);
-      // Then the other shares' far ends.
+      // Then the other shares' last blocks.
       for (int step = 1; step < team; ++step) {
         const int other = (me + step) % team;
         // (In place, only as many as there are slots to hold them: the
         // owner runs the rest.)
-        for (std::size_t b; (!in_place || next->can_hold()) &&
-                            (b = runs_down(other) ? scratch_.claims.take_front(other)
-                                                  : scratch_.claims.take_back(other)) != ShareClaims::kNone;) {
+        for (std::size_t b;
+             (!in_place || next->can_hold()) && (b = scratch_.claims.take_back(other)) != ShareClaims::kNone;) {
+          RecordsOut out = second_copy;
           if (in_place) {
             const auto [readers_first, readers_last] = block_readers(b, groups);
-            run_block(b, in_slot(next->held(b, readers_first, readers_last), b, *next));
-            done[b].mark.store(call, std::memory_order_release);
-          } else {
-            run_block(b, second_copy);
+            out = in_slot(next->held(b, readers_first, readers_last), b, *next);
           }
+          run_block(b, out);
+          if (in_place) done[b].mark.store(call, std::memory_order_release);
         }
       }
       if (in_place) {
@@ -440,7 +433,8 @@ class Kernel {
     }
   }
   // Grains i0 .. i0 + valid - 1 from their records (lanes past the end: 0).
-  static void own_records(const double* records, std::size_t i0, std::size_t valid, V& a, V& b, V& c) {
+  [[gnu::always_inline]] static void own_records(const double* records, std::size_t i0, std::size_t valid, V& a,
+                                                 V& b, V& c) {
     if (valid == simd8::kLanes) return simd8::load3(records + simd8::kRecord * i0, a, b, c);
     a = b = c = V{};
     for (std::size_t l = 0; l < valid; ++l) {
@@ -601,8 +595,8 @@ class Kernel {
   }
 
   // out (the fused step): where G's next records go.
-  void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended, ContactRow* __restrict rows,
-             const RecordsOut& out) {
+  [[gnu::always_inline]] void group(std::size_t G, LaneTally& t, std::vector<ContactEnd>* ended,
+                                    ContactRow* __restrict rows, const RecordsOut& out) {
     GrainStore& g = g_;
     NeighbourList& list = list_;
     const std::size_t n = g.size();

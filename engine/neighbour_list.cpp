@@ -448,7 +448,8 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
     take_blocks();
     each(put_values);
   }
-  find_readers();
+  AlignedVector<std::uint32_t>().swap(reader_first);  // (found when the kernel first needs them: find_readers)
+  AlignedVector<std::uint32_t>().swap(reader_last);
   ++builds_;
   reordered_ = false;
 }

@@ -148,7 +148,8 @@ class NeighbourList {
   // (G itself included; frozen grains list nothing but are read), and
   // the furthest any reader is from the group it reads (the fused
   // step writes its next records over the current ones once every reader
-  // of a block is done: NextRecords, force_loop.cpp). Each build finds them.
+  // of a block is done: NextRecords, force_loop.cpp). A build clears them;
+  // the kernel finds them when it first needs them (empty: not found).
   AlignedVector<std::uint32_t> reader_first, reader_last;
   std::size_t readers_reach = 0;  // the largest reader_last[G] - G or G - reader_first[G]
   void find_readers();

@@ -9,7 +9,7 @@
 // A block's current records are read by the groups that list its grains
 // (NeighbourList::reader_first, reader_last: in cell order, a layer of
 // cells or so either side). Each thread runs its share of the blocks in
-// order, up or down (Sweep), and has its own NextRecords:
+// order, up from its first (Sweep), and has its own NextRecords:
 //   - the blocks it runs in its share's order wait in a ring of slots;
 //     after each, those whose readers all lie between the share's start and
 //     this block (all run already, by this thread) are written
@@ -35,21 +35,19 @@
 
 namespace plugflow {
 
-// A thread's share of the blocks [first, last), run from its start: up
-// from first, or down from last - 1.
+// A thread's share of the blocks [first, last), run up from first.
+// (Running the first of two shares down, so that both start where they
+// meet, was slower: bench/README.md, session 17.)
 struct Sweep {
   std::size_t first = 0, last = 0;
-  bool down = false;
   // Block b's readers [readers_first, readers_last] are all in the part of
-  // the share up to and including b, in its order.
+  // the share up to and including b.
   bool all_run(std::size_t b, std::size_t readers_first, std::size_t readers_last) const {
-    return down ? readers_first >= b && readers_last < last : readers_first >= first && readers_last <= b;
+    return readers_first >= first && readers_last <= b;
   }
-  // Some reader lies before the share's start, in its order: a block that
-  // cannot be written until the end.
-  bool read_from_before(std::size_t readers_first, std::size_t readers_last) const {
-    return down ? readers_last >= last : readers_first < first;
-  }
+  // Some reader lies before the share's start: a block that cannot be
+  // written until the end.
+  bool read_from_before(std::size_t readers_first) const { return readers_first < first; }
 };
 
 class NextRecords {
@@ -85,7 +83,7 @@ class NextRecords {
   // For a block of the thread's own share, run in its order, with its
   // readers' blocks [readers_first, readers_last]:
   double* in_order(std::size_t b, const Sweep& sweep, std::size_t readers_first, std::size_t readers_last) {
-    if (sweep.read_from_before(readers_first, readers_last)) return held(b, readers_first, readers_last);
+    if (sweep.read_from_before(readers_first)) return held(b, readers_first, readers_last);
     const std::size_t r = b % ring_.size();
     if (ring_[r].block != kNone) {  // still read: it waits to the end, in a slot of its own
       const Waiting w = ring_[r];

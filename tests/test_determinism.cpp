@@ -256,9 +256,8 @@ TEST_CASE("determinism: a simulation copied between two fused steps runs on as t
 // block reads them any more (NextRecords, on large stores) or into a
 // second copy (small ones): forced either way on a pile of 12 blocks, the
 // runs must be bitwise the same on 1 and 2 threads. On 2 threads each
-// share has blocks read from the other's, the first thread runs its share
-// down and the second up, and whichever is done first takes blocks from
-// the other's far end.
+// share has blocks read from the other's, and whichever thread is done
+// first takes blocks from the end of the other's.
 TEST_CASE("determinism: the fused step's records written in place give bitwise the run of a second copy") {
   for (double cohesion : {0.0, 0.8}) {
     CAPTURE(cohesion);

@@ -32,18 +32,18 @@ std::vector<Readers> readers_of(std::size_t blocks, std::size_t reach, unsigned 
   return r;
 }
 
-// One thread's call: its share [first, last) run in order (up or down),
+// One thread's call: its share [first, last) run in order,
 // blocks `stolen` of another share after it; every other block counts as
 // done by another thread before the end. Checks each write against the
 // done marks at that moment, and the slot's contents.
-void run_share(const std::vector<Readers>& readers, std::size_t first, std::size_t last, bool down,
+void run_share(const std::vector<Readers>& readers, std::size_t first, std::size_t last,
                const std::vector<std::size_t>& stolen, std::size_t ring) {
   const std::size_t blocks = readers.size();
   NextRecords next;
   next.prepare(ring, kBlockGrains);
   std::vector<bool> done(blocks, false);
   std::vector<int> written(blocks, 0);
-  const Sweep sweep{first, last, down};
+  const Sweep sweep{first, last};
   auto all_done = [&](std::size_t a, std::size_t b) {
     for (std::size_t c = a; c <= b; ++c)
       if (!done[c]) return false;
@@ -58,7 +58,7 @@ void run_share(const std::vector<Readers>& readers, std::size_t first, std::size
     for (std::size_t k = 0; k < 3 * next.part(); ++k) slot[k] = static_cast<double>(b) + 0.5;
   };
   for (std::size_t k = 0; k < last - first; ++k) {
-    const std::size_t b = down ? last - 1 - k : first + k;
+    const std::size_t b = first + k;
     fill(next.in_order(b, sweep, readers[b].first, readers[b].last), b);
     done[b] = true;
     next.done_in_order(sweep, b, write);
@@ -79,19 +79,16 @@ void run_share(const std::vector<Readers>& readers, std::size_t first, std::size
 }
 }  // namespace
 
-TEST_CASE("next records: each block written once, after every block that reads it, up and down, ring big or small") {
+TEST_CASE("next records: each block written once, after every block that reads it, ring big or small") {
   const std::size_t blocks = 40;
   for (unsigned seed : {1u, 2u, 3u}) {
     const std::vector<Readers> readers = readers_of(blocks, 3, seed);
-    for (bool down : {false, true}) {
-      for (std::size_t ring : {1u, 2u, 5u, 16u}) {  // 1 and 2: slots wanted again while still read
-        CAPTURE(seed);
-        CAPTURE(down);
-        CAPTURE(ring);
-        run_share(readers, 10, 30, down, {}, ring);
-        run_share(readers, 0, 20, down, {33, 32, 31}, ring);  // taken from the far end of another share
-        run_share(readers, 25, 40, down, {}, ring);
-      }
+    for (std::size_t ring : {1u, 2u, 5u, 16u}) {  // 1 and 2: slots wanted again while still read
+      CAPTURE(seed);
+      CAPTURE(ring);
+      run_share(readers, 10, 30, {}, ring);
+      run_share(readers, 0, 20, {39, 38, 37, 36, 35, 34, 33, 32, 31, 30, 29, 28, 27, 26}, ring);  // another share's last
+      run_share(readers, 25, 40, {}, ring);
     }
   }
 }
@@ -104,7 +101,7 @@ TEST_CASE("next records: in its share's order, a block read only from there is w
   for (std::size_t b = 0; b < readers.size(); ++b) readers[b] = {b ? b - 1 : 0, std::min<std::size_t>(29, b + 1)};
   NextRecords next;
   next.prepare(3, kBlockGrains);
-  const Sweep sweep{0, 20, false};
+  const Sweep sweep{0, 20};
   std::vector<std::size_t> order;
   for (std::size_t b = 0; b < 20; ++b) {
     next.in_order(b, sweep, readers[b].first, readers[b].last);
