@@ -6,9 +6,14 @@
 // (simd8::load3).
 //
 // Between the fused steps (ForceRequest::drift_next) the state lives here
-// only: the fused kernel writes the next step's records (next_*, swapped
-// in at the end) and not the store's x, v and w, whose bytes the step then
-// neither reads nor writes (bench/README.md, session 14). `store_behind`
+// only: the fused kernel writes the next step's records and not the
+// store's x, v and w, whose bytes the step then neither reads nor writes
+// (bench/README.md, session 14). On a large store (records_in_place_from,
+// force_loop.hpp) it writes them over the current ones in place, each
+// block once no group reads it any more (NextRecords); below, into a
+// second copy (next_*, swapped in at the end: 72 B per grain more, and 2
+// to 7% faster on 2 threads where both copies stay in the caches;
+// bench/README.md, session 17). `store_behind`
 // says so; write_back() brings the store up to date. Any evaluation that
 // is not fused reads and writes the store alone (it writes the records
 // back first and releases them). Owned by the Simulation beside its
@@ -17,8 +22,8 @@
 //
 // The state is held twice at no time, so that the peak is that of one
 // copy (bench/README.md, sessions 15 and 16):
-//   - the fused step holds the records, current and next, and the build
-//     reference. The store's x, v, w, f and t are released (the force
+//   - the fused step holds the records (and the second copy below
+//     records_in_place_from) and the build reference. The store's x, v, w, f and t are released (the force
 //     kernel, GrainStore::release_forces), and so are what
 //     the build reference copies, the store's build positions and the
 //     flow's per-grain values (GrainStore::release_build_positions,
