@@ -187,7 +187,8 @@ class Kernel {
     // reference copies. Any other evaluation reads and writes the store
     // alone: the records go back to it and are released.
     const bool in_place = kFused && n >= records_in_place_from();
-    if (!in_place && !scratch_.next.empty()) std::vector<NextRecords>().swap(scratch_.next);  // (a smaller store)
+    if (n < records_in_place_from() && !scratch_.next.empty())  // (a smaller store: kept between fused steps and plain ones)
+      std::vector<NextRecords>().swap(scratch_.next);
     if constexpr (kFused) {
       if (in_place && list_.reader_first.size() != groups) list_.find_readers();  // (once per build)
       if (!records_current) {

@@ -16,10 +16,12 @@
 //     (done_in_order). A block read from before its share's start waits to
 //     the end (held), and so does a ring slot's block when the slot is
 //     wanted again before it could go;
-//   - the blocks it takes from another thread's share are held;
-//   - once the thread has no more blocks to run, it writes each block
-//     that waits as soon as every block that reads it is done
-//     (write_when_read, by the blocks' done marks).
+//   - the blocks it takes from another thread's share are held (only as
+//     many as it has slots for: can_hold);
+//   - a held block is written as soon as every block that reads it is
+//     done, by the blocks' done marks: looked at between blocks
+//     (write_read_held), and once the thread has no more blocks to run,
+//     waited for (write_when_read).
 // Which thread writes a block, and when, never changes what it writes.
 #include <algorithm>
 #include <cstddef>
