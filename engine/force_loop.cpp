@@ -212,25 +212,16 @@ class Kernel {
     shift_cv_ = FlowReference::since_build_v(list_.flow.drifts + 1, req_.dt);
     shift_ca_ = FlowReference::since_build_a(list_.flow.drifts + 1, req_.dt);
     step_ca_ = shift_ca_ - FlowReference::since_build_a(list_.flow.drifts, req_.dt);
+    // The team's shares, claims and buffers before it starts, for the team
+    // OpenMP will give (no barrier in a step; again, in a single, should
+    // the team be another size).
+    const int expected_team = n > parallel_threshold() ? omp_get_max_threads() : 1;
+    prepare_team(expected_team, blocks, deepest, in_place);
 #pragma omp parallel if (n > parallel_threshold())
     {
+      if (omp_get_num_threads() != expected_team) {
 #pragma omp single
-      {
-        scratch_.split.prepare(omp_get_num_threads(), blocks);  // the team as it is (then a barrier)
-        list_.history_blocks.ensure_threads(omp_get_num_threads());  // a run of fresh blocks per thread
-        scratch_.claims.reset(scratch_.split, omp_get_num_threads());
-        if (scratch_.rows.size() < static_cast<std::size_t>(omp_get_num_threads()))
-          scratch_.rows.resize(omp_get_num_threads());
-        for (std::vector<ContactRow>& r : scratch_.rows)
-          if (r.size() < deepest) r.resize(deepest);
-        if (in_place) {
-          if (scratch_.next.size() < static_cast<std::size_t>(omp_get_num_threads()))
-            scratch_.next.resize(omp_get_num_threads());
-          if (scratch_.done_blocks < blocks) {
-            scratch_.done = std::make_unique<ForceScratch::DoneMark[]>(blocks);  // (zeros: no call yet)
-            scratch_.done_blocks = blocks;
-          }
-        }
+        prepare_team(omp_get_num_threads(), blocks, deepest, in_place);
       }
       if constexpr (kFused) {
         if (!records_current) {  // every thread reads every other's: a barrier at the end
@@ -367,6 +358,23 @@ class Kernel {
   }
 
  private:
+  // The threads' shares of the blocks and their buffers, for a team of
+  // `team` threads.
+  void prepare_team(int team, std::size_t blocks, std::size_t deepest, bool in_place) {
+    scratch_.split.prepare(team, blocks);
+    list_.history_blocks.ensure_threads(team);  // a run of fresh blocks per thread
+    scratch_.claims.reset(scratch_.split, team);
+    if (scratch_.rows.size() < static_cast<std::size_t>(team)) scratch_.rows.resize(team);
+    for (std::vector<ContactRow>& r : scratch_.rows)
+      if (r.size() < deepest) r.resize(deepest);
+    if (in_place) {
+      if (scratch_.next.size() < static_cast<std::size_t>(team)) scratch_.next.resize(team);
+      if (scratch_.done_blocks < blocks) {
+        scratch_.done = std::make_unique<ForceScratch::DoneMark[]>(blocks);  // (zeros: no call yet)
+        scratch_.done_blocks = blocks;
+      }
+    }
+  }
   // Where a block's next records go: grain i's at pos + 3 (i - first) and
   // the same in vel and rot.
   struct RecordsOut {
