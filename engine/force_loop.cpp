@@ -275,7 +275,7 @@ class Kernel {
       NextRecords* next = nullptr;
       if (in_place) {
         next = &scratch_.next[me];
-        next->prepare((kBlockGroups - 1 + list_.readers_reach) / kBlockGroups + 2, kBlockGroups * simd8::kLanes);
+        next->prepare((kBlockGroups - 1 + list_.readers_ahead) / kBlockGroups + 2, kBlockGroups * simd8::kLanes);
       }
       const RecordsOut second_copy{rec.next_pos3.data(), rec.next_vel3.data(), rec.next_rot3.data(), 0};
       ForceScratch::DoneMark* done = scratch_.done.get();

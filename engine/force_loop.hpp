@@ -71,9 +71,9 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
 // The fused step writes its next records over the current ones (in place,
 // NextRecords) on a store of at least this many grains, and into a second
 // copy below (GrainRecords::next_pos3 ...). In place holds 72 B per grain
-// less and streams 72 B per grain-step less from memory: 1.13 to 1.15
+// less and streams 72 B per grain-step less from memory: 1.12 to 1.15
 // times faster on the 125000-grain slab, 2 threads. On stores whose two
-// copies stay in the caches the second copy is 2 to 5% faster on 2
+// copies stay in the caches the second copy is 4 to 7% faster on 2
 // threads: chute_20000 and chute_42000 (bench/README.md, session 17).
 inline constexpr std::size_t kRecordsInPlaceFrom = 80000;
 std::size_t records_in_place_from();

@@ -11,7 +11,7 @@
 // (bench/README.md, session 14). On a large store (records_in_place_from,
 // force_loop.hpp) it writes them over the current ones in place, each
 // block once no group reads it any more (NextRecords); below, into a
-// second copy (next_*, swapped in at the end: 72 B per grain more, and 2
+// second copy (next_*, swapped in at the end: 72 B per grain more, and 4
 // to 7% faster on 2 threads where both copies stay in the caches;
 // bench/README.md, session 17). `store_behind`
 // says so; write_back() brings the store up to date. Any evaluation that
@@ -23,8 +23,9 @@
 // The state is held twice at no time, so that the peak is that of one
 // copy (bench/README.md, sessions 15 and 16):
 //   - the fused step holds the records (and the second copy below
-//     records_in_place_from) and the build reference. The store's x, v, w, f and t are released (the force
-//     kernel, GrainStore::release_forces), and so are what
+//     records_in_place_from) and the build reference. The store's x, v,
+//     w, f and t are released (the force kernel,
+//     GrainStore::release_forces), and so are what
 //     the build reference copies, the store's build positions and the
 //     flow's per-grain values (GrainStore::release_build_positions,
 //     FlowReference::release_grain_flow). The first fused step of a run
@@ -57,7 +58,9 @@ struct alignas(64) BuildReference {
 };
 
 struct GrainRecords {
-  AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;  // next_*: empty where the fused step writes in place (records_in_place_from)
+  // next_*: the second copy, empty where the fused step writes in place
+  // (records_in_place_from).
+  AlignedVector<double> pos3, vel3, rot3, next_pos3, next_vel3, next_rot3;
   AlignedVector<BuildReference> built;  // per group; packed with the records when they are not current
   std::size_t n = 0;          // grains the records were written for
   bool valid = false;         // they hold the store's state (or the state the store is behind)

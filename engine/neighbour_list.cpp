@@ -468,9 +468,8 @@ void NeighbourList::find_readers() {
       reader_last[read] = std::max(reader_last[read], reader);
     }
   }
-  readers_reach = 0;
-  for (std::size_t G = 0; G < group_count; ++G)
-    readers_reach = std::max<std::size_t>({readers_reach, reader_last[G] - G, G - reader_first[G]});
+  readers_ahead = 0;
+  for (std::size_t G = 0; G < group_count; ++G) readers_ahead = std::max<std::size_t>(readers_ahead, reader_last[G] - G);
 }
 
 std::size_t NeighbourList::slot_count() const {

@@ -146,12 +146,12 @@ class NeighbourList {
   // Which groups read each group's grains in an evaluation: per group G,
   // the first and the last group with a grain that lists one of G's
   // (G itself included; frozen grains list nothing but are read), and
-  // the furthest any reader is from the group it reads (the fused
+  // the furthest any reader is ahead of the group it reads (the fused
   // step writes its next records over the current ones once every reader
   // of a block is done: NextRecords, force_loop.cpp). A build clears them;
   // the kernel finds them when it first needs them (empty: not found).
   AlignedVector<std::uint32_t> reader_first, reader_last;
-  std::size_t readers_reach = 0;  // the largest reader_last[G] - G or G - reader_first[G]
+  std::size_t readers_ahead = 0;  // the largest reader_last[G] - G
   void find_readers();
 
   std::int64_t builds() const { return builds_; }
