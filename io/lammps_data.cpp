@@ -11,6 +11,14 @@
 #include <sstream>
 #include <string_view>
 #include <unordered_map>
+#include <utility>
+
+#if defined(__unix__)
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#endif
 
 #include "engine/neighbour_list.hpp"
 #include "io/input_error.hpp"
@@ -49,8 +57,10 @@ std::string_view content_of(std::string_view line) {
   return trim(hash == std::string_view::npos ? line : line.substr(0, hash));
 }
 
-std::vector<std::string_view> tokens_of(std::string_view s) {
-  std::vector<std::string_view> out;
+// The whitespace-separated words of s, into `out` (kept by the caller from
+// line to line: no allocation per line).
+void tokens_into(std::string_view s, std::vector<std::string_view>& out) {
+  out.clear();
   std::size_t k = 0;
   while (k < s.size()) {
     while (k < s.size() && (s[k] == ' ' || s[k] == '\t')) ++k;
@@ -58,6 +68,11 @@ std::vector<std::string_view> tokens_of(std::string_view s) {
     while (k < s.size() && s[k] != ' ' && s[k] != '\t') ++k;
     if (k > start) out.push_back(s.substr(start, k - start));
   }
+}
+
+std::vector<std::string_view> tokens_of(std::string_view s) {
+  std::vector<std::string_view> out;
+  tokens_into(s, out);
   return out;
 }
 
@@ -145,6 +160,35 @@ bool remap(double coord, double lo, double hi, std::int64_t& image, double& out)
   return std::abs(image) <= static_cast<std::int64_t>(kLimit);
 }
 
+// The file's bytes: mapped where it is a regular file, its pages all in one
+// call (MAP_POPULATE), else read into a string (a pipe, say). Read into a
+// string of its size, the file's text was first zeroed and faulted in page
+// by page: 17 to 23 ms of a 4.4 MB file on a VM where a page fault costs 10
+// to 13 us (bench/README.md, session 18).
+class FileText {
+ public:
+  explicit FileText(std::string text) : owned_(std::move(text)) {}
+  FileText(const char* mapped, std::size_t size) : mapped_(mapped), size_(size) {}
+  FileText(FileText&& other) noexcept
+      : owned_(std::move(other.owned_)), mapped_(std::exchange(other.mapped_, nullptr)), size_(other.size_) {}
+  FileText& operator=(FileText&&) = delete;
+  ~FileText() { release(); }
+  std::string_view view() const { return mapped_ ? std::string_view(mapped_, size_) : std::string_view(owned_); }
+  void release() {
+#if defined(__unix__)
+    if (mapped_) munmap(const_cast<char*>(mapped_), size_);
+#endif
+    mapped_ = nullptr;
+    size_ = 0;
+    std::string().swap(owned_);
+  }
+
+ private:
+  std::string owned_;
+  const char* mapped_ = nullptr;
+  std::size_t size_ = 0;
+};
+
 struct AtomLine {
   std::int64_t id;
   std::int64_t type;
@@ -158,8 +202,9 @@ class Reader {
   // Takes the file's text: it is freed, with its line index, once every
   // section is parsed and before the grains are made (the import's peak
   // on a large file: bench/README.md, session 15).
-  Reader(const std::string& path, std::string text) : path_(path), text_(std::move(text)) {
-    const std::string_view all(text_);
+  Reader(const std::string& path, FileText text) : path_(path), text_(std::move(text)) {
+    const std::string_view all = text_.view();
+    lines_.reserve(static_cast<std::size_t>(std::count(all.begin(), all.end(), '\n')) + 1);
     std::size_t start = 0;
     while (start <= all.size()) {
       const auto end = all.find('\n', start);
@@ -187,7 +232,7 @@ class Reader {
   void check_overlaps(const LammpsData& data, double overlap_tolerance) const;
 
   std::string path_;
-  std::string text_;
+  FileText text_;
   std::vector<std::string_view> lines_;  // into text_
   std::size_t cursor_ = 0;
 
@@ -290,6 +335,7 @@ std::size_t Reader::read_atoms(std::size_t k) {
   index_of_id_.reserve(atoms_.capacity());
 
   static const char* const names[] = {"id", "type", "diameter", "density", "x", "y", "z", "ix", "iy", "iz"};
+  std::vector<std::string_view> tokens;
   for (++k; k < lines_.size(); ++k) {
     const auto content = content_of(lines_[k]);
     if (content.empty()) continue;
@@ -297,7 +343,7 @@ std::size_t Reader::read_atoms(std::size_t k) {
     if (starts_with_letter(content) &&
         (is_section_keyword(section_at(k)) || static_cast<std::int64_t>(atoms_.size()) == natoms_))
       break;
-    const auto tokens = tokens_of(content);
+    tokens_into(content, tokens);
     if (static_cast<std::int64_t>(atoms_.size()) == natoms_)
       fail_at(k, "more Atoms lines than the " + std::to_string(natoms_) + " atoms declared at line " +
                      std::to_string(atoms_header_line_));
@@ -350,11 +396,12 @@ std::size_t Reader::read_velocities(std::size_t k) {
   std::vector<long> line_of(atoms_.size(), 0);
   std::size_t count = 0;
   velocities_.assign(atoms_.size(), {});
+  std::vector<std::string_view> tokens;
   for (++k; k < lines_.size(); ++k) {
     const auto content = content_of(lines_[k]);
     if (content.empty()) continue;
     if (starts_with_letter(content) && (is_section_keyword(section_at(k)) || count == atoms_.size())) break;
-    const auto tokens = tokens_of(content);
+    tokens_into(content, tokens);
     if (tokens.size() != 7)
       fail_at(k, "Velocities line has " + std::to_string(tokens.size()) +
                      " columns; expected 7 (id vx vy vz wx wy wz, atom_style sphere)");
@@ -495,7 +542,7 @@ LammpsData Reader::read(const std::vector<std::int32_t>& frozen_types, double ov
     }
   }
   std::vector<std::string_view>().swap(lines_);  // every section is parsed: the text goes before the grains come
-  std::string().swap(text_);
+  text_.release();
   std::unordered_map<std::int64_t, std::size_t>().swap(index_of_id_);
   make_grains(frozen_types, data);
   if (!have_atoms_ && natoms_ > 0)
@@ -529,6 +576,26 @@ double density_for(double mass, double r) {
 
 LammpsData read_lammps_data(const std::string& path, const std::vector<std::int32_t>& frozen_types,
                             double overlap_tolerance) {
+#if defined(__unix__)
+  // (stat first: opening a pipe would wait for its writer, and closing it
+  // again would lose what it sent.)
+  struct stat named {};
+  if (stat(path.c_str(), &named) == 0 && S_ISREG(named.st_mode)) {
+    const int fd = open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    struct stat st {};
+    if (fd >= 0 && fstat(fd, &st) == 0 && S_ISREG(st.st_mode) && st.st_size > 0) {
+      const auto size = static_cast<std::size_t>(st.st_size);
+      void* p = mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
+      close(fd);
+      if (p != MAP_FAILED) {
+        Reader reader(path, FileText(static_cast<const char*>(p), size));
+        return reader.read(frozen_types, overlap_tolerance);
+      }
+    } else if (fd >= 0) {
+      close(fd);
+    }
+  }
+#endif
   std::ifstream in(path, std::ios::binary);
   if (!in) fail(path, 0, "cannot open file; expected a readable LAMMPS data file");
   // The file read once into a string of its size (a stream buffer and its
@@ -549,7 +616,7 @@ LammpsData read_lammps_data(const std::string& path, const std::vector<std::int3
     text = buffer.str();
   }
   if (in.bad()) fail(path, 0, "read error; expected a readable LAMMPS data file");
-  Reader reader(path, std::move(text));
+  Reader reader(path, FileText(std::move(text)));
   return reader.read(frozen_types, overlap_tolerance);
 }
 

@@ -9,7 +9,10 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
+
+#include <sys/stat.h>
 
 #include "io/input_error.hpp"
 #include "io/lammps_data.hpp"
@@ -292,6 +295,24 @@ TEST_CASE("lammps data: write -> read round trip is bitwise") {
   const std::string third = (dir.path / "third.lmp").string();
   write_lammps_data(third, ref.grains, ref.box, ref.zlo, ref.zhi);
   check_same_grains(ref.grains, read_lammps_data(third, {2}).grains);
+}
+
+TEST_CASE("lammps data: a pipe reads as the regular file it carries") {
+  // A regular file is mapped (read_lammps_data); anything else is read as a
+  // stream. Both must give the same grains, bit for bit.
+  TempDir dir;
+  const std::string file = std::string(PLUGFLOW_TEST_DATA) + "/lammps/base_roll/data.lmp";
+  const LammpsData mapped = read_lammps_data(file, {2});
+  const std::string fifo = (dir.path / "data.fifo").string();
+  REQUIRE(mkfifo(fifo.c_str(), 0600) == 0);
+  const std::string text = slurp(file);
+  std::thread writer([&] { std::ofstream(fifo, std::ios::binary) << text; });
+  const LammpsData streamed = read_lammps_data(fifo, {2});
+  writer.join();
+  CHECK(streamed.box.lx == mapped.box.lx);
+  CHECK(streamed.box.ly == mapped.box.ly);
+  CHECK(streamed.zlo == mapped.zlo);
+  check_same_grains(mapped.grains, streamed.grains);
 }
 
 TEST_CASE("lammps data: a mass no density reproduces comes back within one ulp") {
