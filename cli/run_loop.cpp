@@ -200,11 +200,21 @@ RunOutcome RunLoop::run() {
     // opening kick and drift in its own pass (Simulation::advance); a
     // signal, a checkpoint or a progress line that comes due waits for the
     // end of a plain step (at most one step later).
+    // A thermo row alone is measured in the fused step (Simulation::observe
+    // reads it then); while settling, or with run.until_steady, a row may
+    // change the run (the tilt, the stop) and stays a plain step.
     const double now = wall_seconds();
-    const bool looked_at = last || thermo || dump || sig != 0 || signals::checkpoint_requested() ||
-                           !checkpoint_due(next, now).empty() || progress_due(now);
+    const bool looked_at = last || dump || sig != 0 || signals::checkpoint_requested() ||
+                           !checkpoint_due(next, now).empty() || progress_due(now) ||
+                           (thermo && (end_step() < 0 || steady_));
     sim_.advance(thermo || dump, dump ? &virial : nullptr, !looked_at);
-    if (sim_.ahead()) continue;  // nothing below may look at this state
+    if (sim_.ahead()) {  // nothing below may look at this state but the row
+      if (thermo) {
+        drain_contacts();
+        write_observables();
+      }
+      continue;
+    }
     if (thermo) drain_contacts();
     if (thermo) write_observables();
     if (dump) write_frame(virial);

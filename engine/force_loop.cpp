@@ -135,8 +135,12 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // kUniform: every grain has the radius list.uniform_radius() and the mass
 // list.uniform_mass() (the paper's monodisperse grains): constants instead
 // of gathers and of the per-slot effective mass, with the same values.
-// kFused: ForceRequest::drift_next (then never kMeasure or kVirial, always
-// kAdvance and a kick), so that the fused step's code has no test of it.
+// kFused: ForceRequest::drift_next (then never kVirial, always kAdvance and
+// a kick), so that the fused step's code has no test of it. With kMeasure
+// (a thermo row) it also writes the state it measured, x, v and w at this
+// step, into the store (Simulation::observe reads it there), and the
+// budget's pending half and telescoping term of that state: the same
+// values a plain evaluation leaves, so a row is the same bit for bit.
 template <class Cohesion, bool kDamped, bool kMeasure, bool kVirial, bool kUniform, bool kAdvance, bool kFused>
 class Kernel {
   // An evaluation that is not fused reads the store itself, not records:
@@ -195,6 +199,19 @@ class Kernel {
         g_.release_forces();
         rec.pos3.resize(record_doubles);  // (the others as their arrays are released)
       }
+      // A measuring step leaves the state it measured in the store's x, v,
+      // w for Simulation::observe (sized here, kept when packing). They stay
+      // for the next row where the second copy does (records_in_place_from:
+      // a row then allocates nothing); on a larger store the next step
+      // that does not measure frees them again (72 B per grain).
+      if constexpr (kMeasure) {
+        for (AlignedVector<double>* a : {&g_.x, &g_.y, &g_.z, &g_.vx, &g_.vy, &g_.vz, &g_.wx, &g_.wy, &g_.wz})
+          if (a->size() != n) a->resize(n);
+      } else if (records_current && in_place && !g_.kinematics_released()) {
+        g_.release_positions();
+        g_.release_velocities();
+        g_.release_spins();
+      }
       rec.built.resize(groups);
       // The second copy of the records only where they are not written in place.
       for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) {
@@ -232,20 +249,22 @@ class Kernel {
           for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.pos3.data(), g_.x, g_.y, g_.z);
 #pragma omp single
           {
-            g_.release_positions();
+            if constexpr (!kMeasure) g_.release_positions();
             rec.vel3.resize(record_doubles);
           }
 #pragma omp for schedule(static)
           for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.vel3.data(), g_.vx, g_.vy, g_.vz);
 #pragma omp single
           {
-            g_.release_velocities();
+            if constexpr (!kMeasure) g_.release_velocities();
             rec.rot3.resize(record_doubles);
           }
 #pragma omp for schedule(static)
           for (std::size_t G = 0; G < groups; ++G) pack_records(G, rec.rot3.data(), g_.wx, g_.wy, g_.wz);
 #pragma omp single
-          g_.release_spins();
+          {
+            if constexpr (!kMeasure) g_.release_spins();
+          }
 #pragma omp for schedule(static)
           for (std::size_t G = 0; G < groups; ++G) rec.pack_build_reference(G, g_, list_.flow);
 #pragma omp single
@@ -887,11 +906,11 @@ class Kernel {
     }
     work_tan = fma(tz, saz, fma(ty, say, fma(tx, sax, work_tan)));
     // The budget's pending half and telescoping term describe the state
-    // after this evaluation; with drift_next nothing can read that state
-    // (Simulation::observe and checkpoints refuse to), and the next
-    // evaluation's take their place: left at 0 (kernel_ab: 1.00 to 1.02).
+    // after this evaluation; with drift_next only a measuring step's row
+    // reads that state (checkpoints refuse to), and the next evaluation's
+    // take their place: otherwise left at 0 (kernel_ab: 1.00 to 1.02).
     V pending{}, telescoping{};
-    if constexpr (!kFused) {
+    if constexpr (!kFused || kMeasure) {
       const double next = setup ? 0.5 : 1.0;  // pending half: 1/2 F . dt (v + c dt F / m)
       const V nm = next * dt * dt * inv_m, ni = next * dt * dt * inv_i;
       pending = 0.5 * (fx * (dt * vx + nm * fx) + fy * (dt * vy + nm * fy) + fz * (dt * vz + nm * fz)) +
@@ -905,6 +924,11 @@ class Kernel {
       const V kick_m = in.kick_m, kick_i = in.kick_i;
       V nvx, nvy, nvz, nwx, nwy, nwz;
       closing_kick(live, in, fx, fy, fz, tx, ty, tz, vxi, vyi, vzi, wxi, wyi, wzi, nvx, nvy, nvz, nwx, nwy, nwz);
+      if constexpr (kMeasure) {  // this step's state, as a plain evaluation and kick_store leave it
+        put3(g.x, g.y, g.z, i0, valid, xi, yi, zi);
+        put3(g.vx, g.vy, g.vz, i0, valid, nvx, nvy, nvz);
+        put3(g.wx, g.wy, g.wz, i0, valid, nwx, nwy, nwz);
+      }
       {  // kick_and_drift() of the next step, bit for bit (explicit FMAs in both)
         const V step = simd8::broadcast(dt);
         nvx = live ? fma(kick_m, fx, nvx) : nvx;
@@ -999,18 +1023,17 @@ EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& b
   // damping or size dispersion runs code that does not evaluate them at all.
   ForceScratch& scratch = force_scratch();
   if (request.drift_next) {
-    if (request.measure || request.virial || !request.advance_history || !request.kick || !request.records)
+    if (request.virial || !request.advance_history || !request.kick || !request.records)
       throw std::logic_error(
-          "compute_forces: drift_next with a measure, a virial, no kick, no history step or no records to leave "
-          "the state in");
+          "compute_forces: drift_next with a virial, no kick, no history step or no records to leave the state in");
     return with_flags(
-        [&](auto cohesive, auto damped, auto uniform) {
+        [&](auto cohesive, auto damped, auto measure, auto uniform) {
           using Cohesion = std::conditional_t<decltype(cohesive)::value, laws::GaussianCohesion, laws::NoCohesion>;
-          return Kernel<Cohesion, decltype(damped)::value, false, false, decltype(uniform)::value, true, true>(
-                     grains, list, box, laws_in, request, scratch)
+          return Kernel<Cohesion, decltype(damped)::value, decltype(measure)::value, false, decltype(uniform)::value,
+                        true, true>(grains, list, box, laws_in, request, scratch)
               .run();
         },
-        p.has_cohesion(), p.has_tangential_damping(), list.one_kind());
+        p.has_cohesion(), p.has_tangential_damping(), request.measure, list.one_kind());
   }
   return with_flags(
       [&](auto cohesive, auto damped, auto measure, auto virial, auto uniform, auto advance) {

@@ -108,7 +108,12 @@ void Simulation::restore_list(const ContactTable& history, const FlowReference& 
 }
 
 void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_next) {
+  // A measuring fused step holds the records and the store's x, v, w at
+  // once: on a store whose records are written in place (the memory regime,
+  // records_in_place_from) a row stays a plain step.
+  if (measure && grains.size() >= records_in_place_from()) drift_next = false;
   const bool drift_pending = ahead_;  // the previous evaluation took this step's drift
+  measured_ahead_ = false;
   const bool moved_far =
       ahead_ ? ahead_expired_ : list_expired(kick_and_drift(grains, list.flow, settings.dt, settings.skin));
   // The build and the reorder read the store, which the fused step left
@@ -127,6 +132,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   const EnergyTally tally = compute_forces(grains, list, box, params, r);
   if (step % NeighbourList::kCompactEvery == 0) list.compact_history();
   ahead_ = drift_next;
+  measured_ahead_ = drift_next && measure;  // the kernel left this step's x, v, w in the store for observe()
   ahead_expired_ = drift_next && list_expired({tally.beyond_skin, tally.max_shift_off});
   check_health(tally);
   account(tally);
@@ -196,7 +202,7 @@ void Simulation::require_between_steps(const char* reader) const {
 }
 
 Observables Simulation::observe() const {
-  require_between_steps("Simulation::observe()");
+  if (!measured_ahead_) require_between_steps("Simulation::observe()");
   Observables o;
   o.step = step;
   o.time = time();

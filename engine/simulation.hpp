@@ -97,11 +97,17 @@ class Simulation {
   // the same pass over the grains (one pass less over memory). The store
   // then holds x_{k+1} and v_{k+1/2} instead of x_k and v_k until the next
   // advance(), which goes on from there: the trajectory is bitwise the same.
-  // Nothing may read the state in between (observe() refuses to); the run
-  // loop asks for it only before steps whose state it does not look at.
+  // Nothing may read the state in between but observe() after a measuring
+  // step (the kernel then also leaves this step's x, v and w in the store:
+  // a thermo row costs no plain step; the row is the same bit for bit; on
+  // a store from records_in_place_from grains up a measuring step is plain,
+  // as it would otherwise hold the state twice); the run loop asks for it
+  // only before steps whose state it does not look at otherwise.
   void advance(bool measure = false, std::vector<double>* virial = nullptr, bool drift_next = false);
   // True between an advance(..., drift_next = true) and the next advance().
   bool ahead() const { return ahead_; }
+  // True after an advance(true, nullptr, true): observe() may read this step.
+  bool measured_ahead() const { return measured_ahead_; }
   // Throws std::logic_error naming `reader` if the state is ahead: for
   // everything that reads the state between steps.
   void require_between_steps(const char* reader) const;
@@ -125,6 +131,7 @@ class Simulation {
  private:
   void rebuild();
   bool ahead_ = false;
+  bool measured_ahead_ = false;  // with ahead_: the store holds this step's x, v, w (a measuring step)
   bool ahead_expired_ = false;  // with ahead_: the drift took the list past its bounds, rebuild first
   // After a drift: can a pair that is not in the list touch? (FlowReference:
   // both the plain skin bound and the mean-flow one fail.)

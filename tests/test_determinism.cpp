@@ -305,3 +305,67 @@ TEST_CASE("determinism: the fused step's records written in place give bitwise t
     CHECK(std::equal(two.begin(), two.end(), second_copy.begin()));
   }
 }
+
+// A thermo row alone no longer takes a plain step: the fused step measures
+// and leaves this step's x, v and w in the store for observe()
+// (Simulation::advance, the run loop). Its row must be the row a plain
+// step gives, bit for bit, and the run go on as if it were plain.
+TEST_CASE("determinism: a row measured in the fused step is bitwise the row of a plain step") {
+  const std::size_t threshold = parallel_threshold(), in_place_from = records_in_place_from();
+  parallel_threshold() = 0;  // thread even this small pile
+  omp_set_num_threads(2);
+  for (bool in_place : {false, true}) {
+    set_records_in_place_from(in_place ? 0 : ~std::size_t{0});
+    for (bool polydisperse : {false, true}) {
+    for (double cohesion : {0.0, 0.8}) {
+      CAPTURE(in_place);
+      CAPTURE(polydisperse);
+      CAPTURE(cohesion);
+      Simulation fused = pile(false, cohesion, polydisperse, 0.002);  // a thin skin: rebuilds between rows
+      Simulation plain = pile(false, cohesion, polydisperse, 0.002);
+      const std::int64_t steps = 600;
+      int rows = 0;
+      for (std::int64_t k = 1; k <= steps; ++k) {
+        const bool row = k % 25 == 0 && k != steps;  // (the last step is plain: final_state reads it)
+        fused.advance(row, nullptr, k != steps);
+        plain.advance(row, nullptr, !row && k != steps && k % 3 != 0);
+        if (!row) {
+          if (fused.ahead()) CHECK_THROWS_AS(fused.observe(), std::logic_error);  // a step nobody measured
+          continue;
+        }
+        REQUIRE(fused.ahead() == !in_place);  // written in place (a large store), a row is a plain step
+        REQUIRE(fused.measured_ahead() == !in_place);
+        REQUIRE_FALSE(plain.ahead());
+        const Observables a = fused.observe(), b = plain.observe();
+        CHECK(a.step == b.step);
+        CHECK(a.kinetic_translational == b.kinetic_translational);
+        CHECK(a.kinetic_rotational == b.kinetic_rotational);
+        CHECK(a.potential_gravity == b.potential_gravity);
+        CHECK(a.energy_normal_spring == b.energy_normal_spring);
+        CHECK(a.energy_tangential_spring == b.energy_tangential_spring);
+        CHECK(a.energy_cohesion == b.energy_cohesion);
+        CHECK(a.contacts == b.contacts);
+        CHECK(a.max_overlap == b.max_overlap);
+        CHECK(a.work_gravity == b.work_gravity);
+        CHECK(a.work_normal_spring == b.work_normal_spring);
+        CHECK(a.work_tangential == b.work_tangential);
+        CHECK(a.work_cohesion == b.work_cohesion);
+        CHECK(a.dissipation_normal == b.dissipation_normal);
+        CHECK(a.dissipation_friction == b.dissipation_friction);
+        CHECK(a.budget_residual == b.budget_residual);
+        CHECK(a.kinetic_translational > 0.0);
+        CHECK(a.contacts > 0);
+        ++rows;
+      }
+      CHECK(rows == 23);
+      CHECK(fused.list.builds() >= 3);
+      const std::vector<double> sa = final_state(fused), sb = final_state(plain);
+      REQUIRE(sa.size() == sb.size());
+      CHECK(std::equal(sa.begin(), sa.end(), sb.begin()));
+    }
+    }
+  }
+  set_records_in_place_from(in_place_from);
+  omp_set_num_threads(omp_get_num_procs());
+  parallel_threshold() = threshold;
+}
