@@ -37,7 +37,10 @@
 //     array by array, each freed once it is out; the forces come back
 //     (zeros) for the kernel to write.
 // So the build positions and the per-grain flow are released only while
-// the store is behind its records.
+// the store is behind its records. A fused step that measures (a thermo
+// row, below records_in_place_from) also writes the store's x, v and w,
+// the state it measured, and they stay sized until the next plain
+// evaluation (72 B per grain more, no allocation per row).
 #include <cstddef>
 
 #include "engine/aligned_vector.hpp"
