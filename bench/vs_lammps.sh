@@ -10,7 +10,8 @@
 # from bench/make_chute_state.sh 42000 /tmp/plugflow_bench_states/chute_42000.data,
 # or a plugflow run directory, whose newest checkpoint is exported with
 # `plugflow export-lammps`. STEPS default 20000, PAIRS default 3.
-# ANGLE=24 (degrees) and PLUGFLOW=path/to/plugflow in the environment.
+# ANGLE=24 (degrees), THERMO=N (a thermo row every N steps in both codes;
+# default STEPS / 10) and PLUGFLOW=path/to/plugflow in the environment.
 #
 # Both codes: kn 2e5, kt 2/7 kn, gamma_n 50, gamma_t 0 (LAMMPS dampflag 0; GAMMA_T=25 in the environment: both damped),
 # mu 0.5, dt 1e-4, skin 0.1 (LAMMPS neighbor 0.1 bin, every step with
@@ -38,7 +39,7 @@ state=${1:?usage: vs_lammps.sh STATE.data|RUN_DIR [STEPS] [PAIRS]}
 steps=${2:-20000}
 pairs=${3:-3}
 angle=${ANGLE:-24}
-thermo=$(( steps / 10 > 0 ? steps / 10 : 1 ))
+thermo=${THERMO:-$(( steps / 10 > 0 ? steps / 10 : 1 ))}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 if [[ -d $state ]]; then
@@ -49,6 +50,7 @@ else
   name=$(basename "$state" .data)
 fi
 [[ "$(calc "${GAMMA_T:-0} != 0")" == 1 ]] && name+="_gamma_t${GAMMA_T}"
+[[ -n "${THERMO:-}" ]] && name+="_thermo${THERMO}"
 lammps_input start.data "$steps" "$thermo" "$angle" > "$work/in_1.lmp"
 lammps_input start.data "$steps" "$thermo" "$angle" "processors 2 1 1" > "$work/in_2.lmp"
 plugflow_scene start.data "$steps" "$thermo" "$angle" > "$work/scene.toml"
