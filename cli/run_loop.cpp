@@ -208,15 +208,11 @@ RunOutcome RunLoop::run() {
                            !checkpoint_due(next, now).empty() || progress_due(now) ||
                            (thermo && (end_step() < 0 || steady_));
     sim_.advance(thermo || dump, dump ? &virial : nullptr, !looked_at);
-    if (sim_.ahead()) {  // nothing below may look at this state but the row
-      if (thermo) {
-        drain_contacts();
-        write_observables();
-      }
-      continue;
+    if (thermo) {  // (after a fused step too: it measured this one)
+      drain_contacts();
+      write_observables();
     }
-    if (thermo) drain_contacts();
-    if (thermo) write_observables();
+    if (sim_.ahead()) continue;  // nothing below may look at this state
     if (dump) write_frame(virial);
     if (end_step() < 0 && thermo && settle_finished(sim_, scene_, kinetic_energy(sim_.grains).total())) {
       sim_.settings.tilt_step = sim_.step;

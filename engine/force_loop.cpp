@@ -200,18 +200,14 @@ class Kernel {
         rec.pos3.resize(record_doubles);  // (the others as their arrays are released)
       }
       // A measuring step leaves the state it measured in the store's x, v,
-      // w for Simulation::observe (sized here, kept when packing). They stay
-      // for the next row where the second copy does (records_in_place_from:
-      // a row then allocates nothing); on a larger store the next step
-      // that does not measure frees them again (72 B per grain).
-      if constexpr (kMeasure) {
+      // w for Simulation::observe (sized here, kept when packing); they
+      // stay for the next row (no allocation per row) until an evaluation
+      // that is not fused. Simulation::advance asks for it only below
+      // records_in_place_from, where holding them beside the records is
+      // the second copy's trade.
+      if constexpr (kMeasure)
         for (AlignedVector<double>* a : {&g_.x, &g_.y, &g_.z, &g_.vx, &g_.vy, &g_.vz, &g_.wx, &g_.wy, &g_.wz})
           if (a->size() != n) a->resize(n);
-      } else if (records_current && in_place && !g_.kinematics_released()) {
-        g_.release_positions();
-        g_.release_velocities();
-        g_.release_spins();
-      }
       rec.built.resize(groups);
       // The second copy of the records only where they are not written in place.
       for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) {
