@@ -48,7 +48,8 @@ RunLoop::RunLoop(Simulation& sim, const Scene& scene, std::string scene_toml, st
                  std::unique_ptr<H5mdWriter> dump, std::unique_ptr<ContactLogWriter> contacts,
                  std::unique_ptr<SteadyWatch> steady)
     : sim_(sim), scene_(scene), scene_toml_(std::move(scene_toml)), out_dir_(std::move(out_dir)), log_(log),
-      dump_(std::move(dump)), contacts_(std::move(contacts)), steady_(std::move(steady)) {}
+      dump_(std::move(dump)), contacts_(std::move(contacts)), steady_(std::move(steady)),
+      stderr_tty_(isatty(STDERR_FILENO) != 0) {}
 
 void RunLoop::write_observables() {
   const Observables o = sim_.observe();
@@ -104,7 +105,7 @@ void RunLoop::write_frame(const std::vector<double>& virial) {
 }
 
 void RunLoop::say(const std::string& line) {
-  std::cerr << (isatty(STDERR_FILENO) ? "\n" : "") << line << "\n";
+  std::cerr << (stderr_tty_ ? "\n" : "") << line << "\n";
   log_ << line << "\n" << std::flush;
 }
 
@@ -142,7 +143,7 @@ std::string RunLoop::checkpoint_due(std::int64_t step, double now) const {
 }
 
 bool RunLoop::progress_due(double now) const {
-  return now - wall_last_progress_ >= (isatty(STDERR_FILENO) ? 1.0 : 10.0);
+  return now - wall_last_progress_ >= (stderr_tty_ ? 1.0 : 10.0);
 }
 
 void RunLoop::progress(bool final) {
@@ -161,7 +162,7 @@ void RunLoop::progress(bool final) {
        << (end >= 0 ? hms(static_cast<double>(end - sim_.step) / rate) : std::string("after settling"))
        << "  KE " << std::setprecision(5) << o.kinetic_translational + o.kinetic_rotational << "  contacts "
        << sim_.last_measured.contacts << "  builds " << sim_.list.builds();
-  const bool tty = isatty(STDERR_FILENO);
+  const bool tty = stderr_tty_;
   std::cerr << (tty ? "\r" : "") << line.str() << (tty && !final ? "   " : "\n") << std::flush;
   log_ << line.str() << "\n" << std::flush;
 }

@@ -62,6 +62,10 @@ class RunLoop {
   std::unique_ptr<SteadyWatch> steady_;
   double wall_start_ = 0, wall_last_progress_ = 0, wall_last_checkpoint_ = 0;
   double loop_seconds_ = 0;
+  // Whether stderr is a terminal, asked once: the loop asks whether a
+  // progress line is due every step, and isatty is a system call (1.2 to
+  // 1.3 us on the benchmark VM, bench/README.md session 19).
+  const bool stderr_tty_;
   std::int64_t step_start_ = 0, last_checkpoint_step_ = -1;
 };
 
