@@ -22,7 +22,8 @@ constexpr int kMaxCells = 1 << 24;
 
 // The grains' smallest and largest id; dense: as files and scenes number
 // grains (1 .. N, give or take), so that a build finds grains by id
-// through an index (NeighbourList::lay_out_and_fill).
+// through an array over the ids (NeighbourList::lay_out_and_fill; else
+// through the grains sorted by id).
 struct IdRange {
   std::int64_t lo = 0, hi = -1;
   bool dense = false;
@@ -394,60 +395,46 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
       std::memset(&history_blocks.block(history_row[r]), 0, sizeof(HistoryBlock));
     }
   };
-  if (const IdRange ids = id_range(grains); ids.dense) {
-    // Ids as files number them: from the records, through an index of the
-    // grains by id. Each slot is written by the one record of its pair.
-    constexpr std::uint32_t kNone = ~std::uint32_t{0};
-    std::vector<std::uint32_t> index_of(static_cast<std::size_t>(ids.hi - ids.lo + 1), kNone);
+  // From the records, through an index of the grains by id: an array over
+  // the ids where they are dense (as files and scenes number grains), else
+  // the grains sorted by id, searched (a tiled or cut state, ids far apart).
+  // Each slot is written by the one record of its pair.
+  constexpr std::uint32_t kNone = ~std::uint32_t{0};
+  const IdRange ids = id_range(grains);
+  std::vector<std::uint32_t> index_of;                        // dense: grain of id lo + k
+  std::vector<std::pair<std::int64_t, std::uint32_t>> by_id;  // sparse: (id, grain), by id
+  if (ids.dense) {
+    index_of.assign(static_cast<std::size_t>(ids.hi - ids.lo + 1), kNone);
     for (std::size_t i = 0; i < n; ++i) index_of[static_cast<std::size_t>(grains.id[i] - ids.lo)] = static_cast<std::uint32_t>(i);
-    auto grain = [&](std::int64_t id) {
-      return id < ids.lo || id > ids.hi ? kNone : index_of[static_cast<std::size_t>(id - ids.lo)];
-    };
-    auto slot_of = [&](std::uint32_t i, std::uint32_t j) {  // grain i's slot of partner j, if listed
-      for (std::size_t k = 0; k < count[i]; ++k)
-        if (neighbour[slot(i, k)] == j) return slot(i, k);
-      return ~std::size_t{0};
-    };
-    auto each = [&](auto&& put) {
-#pragma omp parallel for schedule(static) if (n > parallel_threshold())
-      for (std::size_t r = 0; r < records.size(); ++r) {
-        const ContactRecord& rec = records[r];
-        const std::uint32_t a = grain(rec.id_a), b = grain(rec.id_b);
-        if (a == kNone || b == kNone) continue;
-        if (const std::size_t s = slot_of(a, b); s != ~std::size_t{0}) put(s, rec, 1.0);
-        if (const std::size_t s = slot_of(b, a); s != ~std::size_t{0}) put(s, rec, -1.0);
-      }
-    };
-    each(put_flags);
-    take_blocks();
-    each(put_values);
   } else {
-    // Otherwise slot by slot: a pair's record is among the few of its smaller id.
-    const ContactTable ordered = history.ordered() ? ContactTable{} : ContactTable(history.records());
-    const ContactTable& table = history.ordered() ? history : ordered;
-    const ContactRecords& sorted = table.records();
-    auto record_of = [&](std::size_t i, std::size_t j) -> const ContactRecord* {
-      const std::size_t a = grains.id[i] < grains.id[j] ? i : j;
-      const std::int64_t id_b = grains.id[a == i ? j : i];
-      const auto [first, last] = table.range_of(grains.id[a]);
-      for (std::size_t r = first; r < last; ++r)
-        if (sorted[r].id_b == id_b) return &sorted[r];
-      return nullptr;
-    };
-    auto each = [&](auto&& put) {
-#pragma omp parallel for schedule(dynamic, 32) if (n > parallel_threshold())
-      for (std::size_t G = 0; G < group_count; ++G)
-        for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i)
-          for (std::size_t k = 0; k < count[i]; ++k) {
-            const std::size_t s = slot(i, k);
-            const std::uint32_t j = neighbour[s];
-            if (const ContactRecord* rec = record_of(i, j)) put(s, *rec, grains.id[i] < grains.id[j] ? 1.0 : -1.0);
-          }
-    };
-    each(put_flags);
-    take_blocks();
-    each(put_values);
+    by_id.resize(n);
+    for (std::size_t i = 0; i < n; ++i) by_id[i] = {grains.id[i], static_cast<std::uint32_t>(i)};
+    std::sort(by_id.begin(), by_id.end());
   }
+  auto grain = [&](std::int64_t id) -> std::uint32_t {
+    if (id < ids.lo || id > ids.hi) return kNone;
+    if (ids.dense) return index_of[static_cast<std::size_t>(id - ids.lo)];
+    const auto at = std::lower_bound(by_id.begin(), by_id.end(), std::pair{id, std::uint32_t{0}});
+    return at != by_id.end() && at->first == id ? at->second : kNone;
+  };
+  auto slot_of = [&](std::uint32_t i, std::uint32_t j) {  // grain i's slot of partner j, if listed
+    for (std::size_t k = 0; k < count[i]; ++k)
+      if (neighbour[slot(i, k)] == j) return slot(i, k);
+    return ~std::size_t{0};
+  };
+  auto each = [&](auto&& put) {
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+    for (std::size_t r = 0; r < records.size(); ++r) {
+      const ContactRecord& rec = records[r];
+      const std::uint32_t a = grain(rec.id_a), b = grain(rec.id_b);
+      if (a == kNone || b == kNone) continue;
+      if (const std::size_t s = slot_of(a, b); s != ~std::size_t{0}) put(s, rec, 1.0);
+      if (const std::size_t s = slot_of(b, a); s != ~std::size_t{0}) put(s, rec, -1.0);
+    }
+  };
+  each(put_flags);
+  take_blocks();
+  each(put_values);
   AlignedVector<std::uint32_t>().swap(reader_first);  // (found when the kernel first needs them: find_readers)
   AlignedVector<std::uint32_t>().swap(reader_last);
   ++builds_;
@@ -506,10 +493,9 @@ ContactRecords NeighbourList::held_records(const GrainStore& grains) const {
 }
 
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
-  // The build goes through the records one by one where the ids are dense
-  // (lay_out_and_fill): no order needed.
-  if (id_range(grains).dense) return ContactTable(held_records(grains), ContactTable::Unordered{});
-  return ContactTable(held_records(grains));
+  // The build goes through the records one by one (lay_out_and_fill),
+  // whatever the ids: no order needed.
+  return ContactTable(held_records(grains), ContactTable::Unordered{});
 }
 
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size) {

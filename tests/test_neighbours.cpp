@@ -197,10 +197,11 @@ TEST_CASE("lane balance: a permutation within windows, most touching neighbours 
   CHECK(listed(g, list) == brute_force(g, box, reach + skin));
 }
 
-TEST_CASE("list builds: grains numbered far apart run bitwise as grains numbered 1 .. N (the two history paths)") {
-  // The build takes the history through an index of the grains by id where
-  // the ids are dense, and by sorted lookups where they are not; the ids'
-  // order is the same, so the runs must be too, rebuild after rebuild.
+TEST_CASE("list builds: grains numbered far apart run bitwise as grains numbered 1 .. N (the two indexes by id)") {
+  // The build takes the history from the records through an index of the
+  // grains by id: an array over the ids where they are dense, the grains
+  // sorted by id where they are not; the ids' order is the same, so the
+  // runs must be too, rebuild after rebuild.
   Simulation dense = plugflow::testing::falling_pile(400);
   Simulation sparse = dense;
   for (std::int64_t& id : sparse.grains.id) id = 7 + 1000003 * id;
@@ -223,7 +224,8 @@ TEST_CASE("list builds: grains numbered far apart run bitwise as grains numbered
   };
   CHECK(histories(sparse.list) == histories(dense.list));
   CHECK(sparse.list.flags == dense.list.flags);
-  CHECK(sparse.list.extract_history(sparse.grains).ordered());  // sparse ids: sorted for lookups
-  CHECK(!dense.list.extract_history(dense.grains).ordered());             // dense ids: as they come
-  CHECK_THROWS_AS(dense.list.extract_history(dense.grains).range_of(1), std::logic_error);
+  // Neither build needs the table sorted: both go through the records.
+  CHECK(!sparse.list.extract_history(sparse.grains).ordered());
+  CHECK(!dense.list.extract_history(dense.grains).ordered());
+  CHECK_THROWS_AS(sparse.list.extract_history(sparse.grains).range_of(1), std::logic_error);
 }
