@@ -28,7 +28,7 @@ class ContactTable {
   // Records must be unique per (id_a, id_b); sorts them for lookup.
   explicit ContactTable(ContactRecords records = {});
   // The records as they are, for a reader that goes through them all (a
-  // list build over grains with dense ids: NeighbourList::extract_history);
+  // list build, whatever the ids: NeighbourList::extract_history);
   // range_of() then throws.
   struct Unordered {};
   ContactTable(ContactRecords records, Unordered) : records_(std::move(records)), ordered_(false) {}
