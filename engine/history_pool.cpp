@@ -123,15 +123,18 @@ void HistoryPool::compact(std::uint32_t* row_block, std::size_t rows) {
   owner_.assign(end, kNoRow);  // within the reserve
   for (std::size_t r = 0; r < rows; ++r)
     if (row_block[r] != kZero) owner_[row_block[r]] = static_cast<std::uint32_t>(r);
-  // Row after row, its block swapped into the next place; that place's
-  // block (a later row's, or free) goes where this row's was.
+  // Row after row, its block moved into the next place; that place's
+  // block, if a later row holds it, goes where this row's was (a free
+  // block's content is not kept: closing a hole, the common case, copies
+  // one block instead of swapping two).
   std::uint32_t next = kFirstFresh;
   for (std::size_t r = 0; r < rows; ++r) {
     const std::uint32_t b = row_block[r];
     if (b == kZero) continue;
     if (b != next) {
       const std::uint32_t other = owner_[next];
-      std::swap(blocks_[next], blocks_[b]);
+      if (other != kNoRow) std::swap(blocks_[next], blocks_[b]);
+      else blocks_[next] = blocks_[b];
       owner_[b] = other;
       if (other != kNoRow) row_block[other] = b;
       row_block[r] = next;
