@@ -2,7 +2,8 @@
 # plugflow against LAMMPS (pair_style gran/hooke/history, the same law at
 # A = 0) on the same chute state, side by side: grain-steps per second with 1
 # and 2 threads / MPI ranks, alternating runs, median of PAIRS pairs, the
-# ratio plugflow / LAMMPS, and the final kinetic energies of both.
+# ratio plugflow / LAMMPS (of the medians, best against best, and pair by
+# pair), and the final kinetic energies of both.
 #
 #   bench/vs_lammps.sh STATE [STEPS] [PAIRS]
 #
@@ -122,7 +123,12 @@ mkdir -p "$root/bench/results"
     # Best against best as well: the other tenants only ever slow a run,
     # so each code's fastest loop is the least disturbed.
     best=$(calc "$(echo "${loop[lammps_$threads]}" | fastest) / $(echo "${loop[plugflow_$threads]}" | fastest)")
-    printf "# %d thread(s)/rank(s): plugflow / LAMMPS = %.3f (best / best %.3f)  | final KE plugflow %s, LAMMPS %s (%+.2f%%)\n" "$threads" "$ratio" "$best" \
+    # And pair by pair: each pair's two runs are back to back, so their
+    # ratio sees the same phase of the machine's load.
+    by_pair=$(paste <(tr ' ' '\n' <<< "${loop[lammps_$threads]}" | grep -v '^$') \
+      <(tr ' ' '\n' <<< "${loop[plugflow_$threads]}" | grep -v '^$') | awk '{printf "%.6g ", $1 / $2}')
+    printf "# %d thread(s)/rank(s): plugflow / LAMMPS = %.3f (best / best %.3f; pair by pair %.3f, %s)  | final KE plugflow %s, LAMMPS %s (%+.2f%%)\n" \
+      "$threads" "$ratio" "$best" "$(echo "$by_pair" | median)" "$(echo "$by_pair" | spread)" \
       "${ke_pf[$threads]}" "${ke_lmp[$threads]}" "$dke"
   done
   printf "# 2 vs 1 thread(s): plugflow %.2fx, LAMMPS %.2fx\n" "$(calc "${rate_of[plugflow_2]} / ${rate_of[plugflow_1]}")" \
