@@ -99,7 +99,7 @@ int main(int argc, char** argv) {
     a.setup();
     a.advance(false, nullptr, true);  // from here on each evaluation takes the next kick and drift
     huge_pages::enable(b_huge);
-    a.records.write_back(a.grains);  // B may be a kernel that reads the store
+    a.records.write_back(a.grains, a.list.flow);  // B may be a kernel that reads the store
     Simulation b = a;
     huge_pages::enable(true);
     std::vector<double> ta, tb, ratio;
@@ -123,8 +123,8 @@ int main(int argc, char** argv) {
       ratio.push_back(nb / na);
       ++taken;
     }
-    a.records.write_back(a.grains);  // a kernel since session 14 leaves the state in the records
-    b.records.write_back(b.grains);
+    a.records.write_back(a.grains, a.list.flow);  // a kernel since session 14 leaves the state in the records
+    b.records.write_back(b.grains, b.list.flow);
     const bool same = a.grains.x == b.grains.x && a.grains.vx == b.grains.vx && a.grains.wz == b.grains.wz;
     std::printf("%s: %.0f grains, %d threads, %lld steps each: ns per grain-step A p10 %.2f median %.2f, "
                 "B p10 %.2f median %.2f; B / A per step: median %.4f (p25 %.4f, p75 %.4f); trajectories %s\n",
