@@ -29,8 +29,7 @@ PART_STARTS = [
     ("// Pass 1, every slot row", "pass 1 (geometry)"),
     ("// Pass 2:", "pass 2 (normal and tangential law)"),
     ("// Pass 3, in slot order", "pass 3 (Coulomb bound, history, sums)"),
-    ("// Per grain: gravity, force and torque", "per grain, before pass 4"),
-    ("// Pass 4:", "pass 4 (budget works)"),
+    ("// Per grain: gravity, force and torque", "per grain: forces, budget works"),
     ("// The budget's pending half", "per grain (kick, drift, records, list bounds)"),
     ("GrainStore& g_;", "force_loop.cpp outside group()"),
 ]
@@ -40,7 +39,7 @@ def pass_ranges(source):
     """(first line, name) of each part of Kernel::group, in order."""
     marks = []
     for number, line in enumerate(open(source), start=1):
-        text = line.strip()
+        text = re.sub(r"^\[\[[^\]]*\]\]\s*", "", line.strip())  # ([[gnu::always_inline]] void group(...)
         for start, name in PART_STARTS:
             if text.startswith(start):
                 marks.append((number, name))

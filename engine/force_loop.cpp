@@ -33,7 +33,6 @@ struct ContactRow {
   V dx, dy, dz, rsq;                         // pass 1: the geometry
   V nx, ny, nz, f_spring, f_damp, f_coh;     // pass 2: the normal and the normal force parts
   laws::TangentialTrial<V> trial;            // pass 2: the tangential step, as if it sticks (ft, u_sq, d: with gamma_t)
-  V ft0, ft1, ft2;                           // pass 3: the tangential force
   M counted;                                 // pass 2, with kMeasure: the lanes that touch and speak
   std::size_t k;                             // the row (slot depth) in its group
   bool holds;                                // pass 2: some lane touches (the row keeps a history block)
@@ -89,7 +88,7 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 
 // The force kernel. Each group of 8 consecutive grains runs as one
 // simd8::V per quantity, one lane per grain; lane l walks the slots of its
-// grain, nearest first (NeighbourList), in four passes over the slot rows
+// grain, nearest first (NeighbourList), in three passes over the slot rows
 // (row k: the k-th slot of each of the 8 grains):
 //  1. every row: the geometry, from its own grain i to the partner j
 //     (the 8 partners' position records, GrainRecords::pos3). Rows where no lane touches,
@@ -106,10 +105,9 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 //     contraction cannot tell the two apart). Contact begins and ends
 //     (rare) are logged by the pair's representative slot, lane by lane.
 //  3. those rows, in slot order: the Coulomb bound (TangentialHistory::
-//     slide), the history stored, and the pair forces and n x f_t summed
-//     per grain.
-//  4. per grain, after its force and so its step s_i are known: each part's
-//     work, sum over the rows of F_part,ij . s_i, in slot order.
+//     slide), the history stored, and the pair forces, n x f_t and each
+//     part's force (normal spring, normal damping, cohesion, tangential)
+//     summed per grain.
 // Separate passes keep the long dependency chain of a contact short, so
 // that the out-of-order core overlaps consecutive rows: pass 2 is free of
 // the geometry's gathers and branches and of the 12 per-part sums
@@ -118,9 +116,11 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // the chain) and the 6 sums, which pass 3 takes row after row (1.01 to
 // 1.09, session 10).
 // Then, per grain: gravity, the total force and torque, the work of each
-// part over the trapezoid halves that meet at this evaluation (pass 4; the
-// sum over grains of F_part,i . dx_i equals the sum over pairs of F_part .
-// (dx_i - dx_j)) and, with ForceRequest::drift_next, the closing half kick
+// part over the trapezoid halves that meet at this evaluation (the part's
+// summed force . the grain's step s_i, known once its force is: the sum
+// over grains of F_part,i . dx_i equals the sum over pairs of F_part .
+// (dx_i - dx_j); a fourth pass over the rows, F_part,ij . s_i row by row,
+// was 2 to 4% slower, bench/kernel_ab in session 20) and, with ForceRequest::drift_next, the closing half kick
 // and the next step's opening kick and drift. The fused step reads the
 // group's own grains and its partners from the records (GrainRecords) and
 // writes the next records only (the store stays behind them); any other
@@ -813,6 +813,8 @@ class Kernel {
     // Pass 3, in slot order: the Coulomb bound, the history, and the pair
     // forces and n x f_t summed per grain (explicit FMAs: as GCC contracted
     // them when these sums were in pass 2).
+    V spring_x{}, spring_y{}, spring_z{}, damp_x{}, damp_y{}, damp_z{}, coh_x{}, coh_y{}, coh_z{};
+    V tan_x{}, tan_y{}, tan_z{};
     for (std::size_t q = 0; q < full; ++q) {
       ContactRow& row = rows[q];
       using simd8::fma;
@@ -839,11 +841,25 @@ class Kernel {
         simd8::store(h.u[1], u1);
         simd8::store(h.u[2], u2);
       }
-      row.ft0 = ft0;
-      row.ft1 = ft1;
-      row.ft2 = ft2;
       const V nx = row.nx, ny = row.ny, nz = row.nz;
       const V f[3] = {fma(fn, nx, ft0), fma(fn, ny, ft1), fma(fn, nz, ft2)};
+      // Each part's force on the grain, summed in slot order: its work
+      // over the step is that sum's dot product with the grain's step s_i
+      // (below, once s_i is known).
+      spring_x = fma(row.f_spring, nx, spring_x);
+      spring_y = fma(row.f_spring, ny, spring_y);
+      spring_z = fma(row.f_spring, nz, spring_z);
+      damp_x = fma(row.f_damp, nx, damp_x);
+      damp_y = fma(row.f_damp, ny, damp_y);
+      damp_z = fma(row.f_damp, nz, damp_z);
+      if constexpr (Cohesion::enabled) {
+        coh_x = fma(row.f_coh, nx, coh_x);
+        coh_y = fma(row.f_coh, ny, coh_y);
+        coh_z = fma(row.f_coh, nz, coh_z);
+      }
+      tan_x = tan_x + ft0;
+      tan_y = tan_y + ft1;
+      tan_z = tan_z + ft2;
       fx_pairs = fx_pairs + f[0];
       fy_pairs = fy_pairs + f[1];
       fz_pairs = fz_pairs + f[2];
@@ -890,17 +906,11 @@ class Kernel {
     const V sdx = half * fma(cm, fx, dt * vx), sdy = half * fma(cm, fy, dt * vy), sdz = half * fma(cm, fz, dt * vz);
     const V sax = half * fma(ci, tx, dt * wx), say = half * fma(ci, ty, dt * wy), saz = half * fma(ci, tz, dt * wz);
     const V work_gravity = fma(gz, sdz, fma(gy, sdy, gx * sdx));
-    // Pass 4: each part's work, F_part,ij . s_i summed over the full rows.
-    V work_spring{}, work_damp{}, work_coh{}, work_tan{};
-    for (std::size_t q = 0; q < full; ++q) {
-      const ContactRow& r = rows[q];
-      const V along = fma(r.nz, sdz, fma(r.ny, sdy, r.nx * sdx));  // n . s_i
-      work_spring = fma(r.f_spring, along, work_spring);
-      work_damp = fma(r.f_damp, along, work_damp);
-      if constexpr (Cohesion::enabled) work_coh = fma(r.f_coh, along, work_coh);
-      work_tan = fma(r.ft2, sdz, fma(r.ft1, sdy, fma(r.ft0, sdx, work_tan)));
-    }
-    work_tan = fma(tz, saz, fma(ty, say, fma(tx, sax, work_tan)));
+    // Each part's work, (sum of F_part,ij over the rows) . s_i.
+    const auto dot_s = [&](V ax, V ay, V az) { return fma(az, sdz, fma(ay, sdy, ax * sdx)); };
+    const V work_spring = dot_s(spring_x, spring_y, spring_z), work_damp = dot_s(damp_x, damp_y, damp_z);
+    const V work_coh = Cohesion::enabled ? dot_s(coh_x, coh_y, coh_z) : V{};
+    const V work_tan = fma(tz, saz, fma(ty, say, fma(tx, sax, dot_s(tan_x, tan_y, tan_z))));
     // The budget's pending half and telescoping term describe the state
     // after this evaluation; with drift_next only a measuring step's row
     // reads that state (checkpoints refuse to), and the next evaluation's
