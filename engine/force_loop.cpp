@@ -105,9 +105,9 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 //     contraction cannot tell the two apart). Contact begins and ends
 //     (rare) are logged by the pair's representative slot, lane by lane.
 //  3. those rows, in slot order: the Coulomb bound (TangentialHistory::
-//     slide), the history stored, and the pair forces, n x f_t and each
-//     part's force (normal spring, normal damping, cohesion, tangential)
-//     summed per grain.
+//     slide), the history stored, and each part's force (normal spring,
+//     normal damping, cohesion, tangential) and n x f_t summed per grain;
+//     the grain's pair force is the sum of its parts.
 // Separate passes keep the long dependency chain of a contact short, so
 // that the out-of-order core overlaps consecutive rows: pass 2 is free of
 // the geometry's gathers and branches and of the 12 per-part sums
@@ -655,7 +655,7 @@ class Kernel {
     if (valid == simd8::kLanes) real = simd8::widen(simd8::load(list.count.data() + i0));
     else for (std::size_t l = 0; l < valid; ++l) real[l] = list.count[i0 + l];
 
-    V fx_pairs{}, fy_pairs{}, fz_pairs{}, nftx{}, nfty{}, nftz{};  // the pair forces and n x f_t, summed in slot order
+    V nftx{}, nfty{}, nftz{};  // n x f_t, summed in slot order
     V max_overlap{};
     V vir[9] = {};
     V e_spring{}, e_tangential{}, e_cohesion{};
@@ -842,10 +842,11 @@ class Kernel {
         simd8::store(h.u[2], u2);
       }
       const V nx = row.nx, ny = row.ny, nz = row.nz;
-      const V f[3] = {fma(fn, nx, ft0), fma(fn, ny, ft1), fma(fn, nz, ft2)};
-      // Each part's force on the grain, summed in slot order: its work
-      // over the step is that sum's dot product with the grain's step s_i
-      // (below, once s_i is known).
+      // Each part's force on the grain, summed in slot order: the grain's
+      // pair force is their sum, and each part's work over the step that
+      // sum's dot product with the grain's step s_i (below, once s_i is
+      // known). (Summing the pair force row by row as well was 1 to 3%
+      // slower: bench/kernel_ab, session 20.)
       spring_x = fma(row.f_spring, nx, spring_x);
       spring_y = fma(row.f_spring, ny, spring_y);
       spring_z = fma(row.f_spring, nz, spring_z);
@@ -860,9 +861,6 @@ class Kernel {
       tan_x = tan_x + ft0;
       tan_y = tan_y + ft1;
       tan_z = tan_z + ft2;
-      fx_pairs = fx_pairs + f[0];
-      fy_pairs = fy_pairs + f[1];
-      fz_pairs = fz_pairs + f[2];
       nftx = nftx + fma(ny, ft2, -(nz * ft1));
       nfty = nfty + fma(nz, ft0, -(nx * ft2));
       nftz = nftz + fma(nx, ft1, -(ny * ft0));
@@ -870,6 +868,7 @@ class Kernel {
       if constexpr (kVirial) {
         // Each grain holds half of r_ij (x) F_ij.
         const V d[3] = {row.dx, row.dy, row.dz};
+        const V f[3] = {fma(fn, nx, ft0), fma(fn, ny, ft1), fma(fn, nz, ft2)};
         for (int a = 0; a < 3; ++a)
           for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
       }
@@ -884,7 +883,11 @@ class Kernel {
     const Inertia in = kUniform ? uniform_inertia_ : Inertia(mi, radius, dt);
     const V gx = live ? mi * req_.gravity[0] : V{}, gy = live ? mi * req_.gravity[1] : V{},
             gz = live ? mi * req_.gravity[2] : V{};
-    const V fx = fx_pairs + gx, fy = fy_pairs + gy, fz = fz_pairs + gz;
+    const auto pair_force = [](V spring, V damp, V coh, V tan) {
+      return (Cohesion::enabled ? spring + damp + coh : spring + damp) + tan;
+    };
+    const V fx = pair_force(spring_x, damp_x, coh_x, tan_x) + gx, fy = pair_force(spring_y, damp_y, coh_y, tan_y) + gy,
+            fz = pair_force(spring_z, damp_z, coh_z, tan_z) + gz;
     const V tx = nftx * -radius, ty = nfty * -radius, tz = nftz * -radius;
     if constexpr (!kFused) {  // else the next opening kick is taken here and nothing reads them
       put3(g.fx, g.fy, g.fz, i0, valid, fx, fy, fz);
