@@ -120,8 +120,9 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 // summed force . the grain's step s_i, known once its force is: the sum
 // over grains of F_part,i . dx_i equals the sum over pairs of F_part .
 // (dx_i - dx_j); a fourth pass over the rows, F_part,ij . s_i row by row,
-// was 2 to 4% slower, bench/kernel_ab in session 20) and, with ForceRequest::drift_next, the closing half kick
-// and the next step's opening kick and drift. The fused step reads the
+// was 2 to 4% slower, bench/kernel_ab in session 20) and, with
+// ForceRequest::drift_next, the closing half kick and the next step's
+// opening kick and drift. The fused step reads the
 // group's own grains and its partners from the records (GrainRecords) and
 // writes the next records only (the store stays behind them); any other
 // evaluation reads the store, writes its forces, and kicks its v and w
@@ -810,9 +811,9 @@ class Kernel {
       const unsigned changed = simd8::bits(speaks & (engaged != before));
       if (changed) log_events(changed, engaged, s0, i0, j, ended);
     }
-    // Pass 3, in slot order: the Coulomb bound, the history, and the pair
-    // forces and n x f_t summed per grain (explicit FMAs: as GCC contracted
-    // them when these sums were in pass 2).
+    // Pass 3, in slot order: the Coulomb bound, the history, and each
+    // part's force and n x f_t summed per grain (explicit FMAs: as GCC
+    // contracted them when these sums were in pass 2).
     V spring_x{}, spring_y{}, spring_z{}, damp_x{}, damp_y{}, damp_z{}, coh_x{}, coh_y{}, coh_z{};
     V tan_x{}, tan_y{}, tan_z{};
     for (std::size_t q = 0; q < full; ++q) {
