@@ -13,8 +13,17 @@ target_compile_options(machine_peak PRIVATE -Wno-uninitialized)  # GCC 12 header
 # kernel_ab: this tree's force kernel against another tree's, in one process
 # (bench/kernel_ab.cpp). Configure with -DPLUGFLOW_AB_DIR=/path/to/other/tree.
 set(PLUGFLOW_AB_DIR "" CACHE PATH "another plugflow tree whose engine/force_loop.cpp bench/kernel_ab runs as B")
-if(PLUGFLOW_AB_DIR)
-  set(ab_kernel ${PLUGFLOW_AB_DIR}/engine/force_loop.cpp)
+# tools/check turns this on: kernel_ab against this tree's own kernel (an
+# A/A run), built and tested with the suite, so that the bench keeps
+# building and B's renamed copy of the kernel keeps giving A's trajectory
+# bit for bit (it broke unnoticed once, outside CI).
+option(PLUGFLOW_KERNEL_AB_CHECK "build bench/kernel_ab with this tree's kernel as B and test it (A/A)" OFF)
+set(ab_dir "${PLUGFLOW_AB_DIR}")
+if(NOT ab_dir AND PLUGFLOW_KERNEL_AB_CHECK)
+  set(ab_dir "${PROJECT_SOURCE_DIR}")
+endif()
+if(ab_dir)
+  set(ab_kernel ${ab_dir}/engine/force_loop.cpp)
   add_executable(kernel_ab kernel_ab.cpp ${ab_kernel})
   target_link_libraries(kernel_ab PRIVATE plugflow_io)
   # B compiled as this tree compiles its kernel (engine/CMakeLists.txt's
@@ -34,6 +43,6 @@ if(PLUGFLOW_AB_DIR)
   # of each inline member for both and B runs on the wrong layout.
   option(PLUGFLOW_AB_OWN_HEADERS "compile kernel_ab's B against B's own headers" OFF)
   if(PLUGFLOW_AB_OWN_HEADERS)
-    set_source_files_properties(${ab_kernel} PROPERTIES INCLUDE_DIRECTORIES ${PLUGFLOW_AB_DIR})
+    set_source_files_properties(${ab_kernel} PROPERTIES INCLUDE_DIRECTORIES ${ab_dir})
   endif()
 endif()
