@@ -4,7 +4,6 @@ add_library(plugflow_engine
   neighbour_list.cpp
   history_pool.cpp
   flow_reference.cpp
-  contact_history.cpp
   force_loop.cpp
   grain_records.cpp
   integrator.cpp

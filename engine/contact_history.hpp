@@ -23,24 +23,17 @@ struct ContactRecord {
 // (huge_pages::return_memory) instead of adding to the peak.
 using ContactRecords = AlignedVector<ContactRecord>;
 
+// The contacts of a list between two builds, or of a checkpoint: a list
+// build goes through them all (NeighbourList::build finds each record's
+// slots through an index of the grains by id), so their order does not
+// matter and nothing sorts them.
 class ContactTable {
  public:
-  // Records must be unique per (id_a, id_b); sorts them for lookup.
-  explicit ContactTable(ContactRecords records = {});
-  // The records as they are, for a reader that goes through them all (a
-  // list build, whatever the ids: NeighbourList::extract_history);
-  // range_of() then throws.
-  struct Unordered {};
-  ContactTable(ContactRecords records, Unordered) : records_(std::move(records)), ordered_(false) {}
-  bool ordered() const { return ordered_; }
-  // The records [first, last) whose smaller id is id_a (they are adjacent),
-  // for many lookups of one grain's contacts.
-  std::pair<std::size_t, std::size_t> range_of(std::int64_t id_a) const;
+  explicit ContactTable(ContactRecords records = {}) : records_(std::move(records)) {}
   const ContactRecords& records() const { return records_; }
 
  private:
   ContactRecords records_;
-  bool ordered_ = true;
 };
 
 }  // namespace plugflow

@@ -495,7 +495,7 @@ ContactRecords NeighbourList::held_records(const GrainStore& grains) const {
 ContactTable NeighbourList::extract_history(const GrainStore& grains) const {
   // The build goes through the records one by one (lay_out_and_fill),
   // whatever the ids: no order needed.
-  return ContactTable(held_records(grains), ContactTable::Unordered{});
+  return ContactTable(held_records(grains));
 }
 
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size) {

@@ -285,7 +285,7 @@ Simulation restore_checkpoint(CheckpointState state, const ContactParams& params
   sim.last_measured = state.last_measured;
   sim.ended_contacts = std::move(state.pending_contact_ends);
   sim.list.set_builds(state.neighbour_builds);
-  sim.restore_list(ContactTable(std::move(state.contacts), ContactTable::Unordered{}), state.flow,
+  sim.restore_list(ContactTable(std::move(state.contacts)), state.flow,
                    state.slot_order);  // (a build reads the records in any order)
   return sim;
 }

@@ -224,8 +224,4 @@ TEST_CASE("list builds: grains numbered far apart run bitwise as grains numbered
   };
   CHECK(histories(sparse.list) == histories(dense.list));
   CHECK(sparse.list.flags == dense.list.flags);
-  // Neither build needs the table sorted: both go through the records.
-  CHECK(!sparse.list.extract_history(sparse.grains).ordered());
-  CHECK(!dense.list.extract_history(dense.grains).ordered());
-  CHECK_THROWS_AS(sparse.list.extract_history(sparse.grains).range_of(1), std::logic_error);
 }
