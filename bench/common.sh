@@ -34,29 +34,77 @@ count_atoms() {
   awk -v t="${2:-}" '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && (t == "" || $2 == t) {n++} END{print n}' "$1"
 }
 
+# The law both codes run (SPEC 3 at A = 0), from the environment, else the
+# paper's values: KN, KT, GAMMA_N, GAMMA_T, MU, DT, SKIN, G (the angle is
+# each function's argument). law_of_scene puts a plugflow scene's there.
+law_defaults() {
+  KN=${KN:-200000.0} KT=${KT:-57142.857142857145} GAMMA_N=${GAMMA_N:-50.0} GAMMA_T=${GAMMA_T:-0.0}
+  MU=${MU:-0.5} DT=${DT:-1e-4} SKIN=${SKIN:-0.1} G=${G:-1.0}
+}
+
+# law_of_scene SCENE.toml: sets KN ... G and SCENE_ANGLE from a plugflow
+# scene (a run directory's scene.toml has every key); a variable already
+# set in the environment wins. Exits with status 2, naming the file and the
+# key, if the scene has cohesion (LAMMPS has no such law) or a key is not a
+# number.
+law_of_scene() {
+  local assignments
+  assignments=$(/usr/bin/python3 - "$1" <<'PY'
+import sys, tomllib
+path = sys.argv[1]
+try:
+    with open(path, "rb") as f:
+        scene = tomllib.load(f)
+except (OSError, tomllib.TOMLDecodeError) as e:
+    sys.exit(f"{path}: cannot read the scene: {e}")
+def get(table, key, default):
+    value = scene.get(table, {}).get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        sys.exit(f"{path}: {table}.{key} = {value!r}: wanted a number")
+    return float(value)
+if get("cohesion", "A", 0.0) != 0.0:
+    sys.exit(f"{path}: cohesion.A = {get('cohesion', 'A', 0.0)!r}: LAMMPS gran/hooke/history has no cohesion; wanted A = 0")
+kn = get("contact", "kn", 2e5)
+for name, value in [("KN", kn), ("KT", get("contact", "kt", 2.0 / 7.0 * kn)),
+                    ("GAMMA_N", get("contact", "gamma_n", 50.0)), ("GAMMA_T", get("contact", "gamma_t", 0.0)),
+                    ("MU", get("contact", "mu", 0.5)), ("DT", get("run", "dt", 1e-4)),
+                    ("SKIN", get("neighbour", "skin", 0.1)), ("G", get("gravity", "g", 1.0)),
+                    ("SCENE_ANGLE", get("gravity", "angle_deg", 22.0))]:
+    print(f"{name}={value!r}")
+PY
+  ) || exit 2
+  local line name
+  while IFS= read -r line; do
+    name=${line%%=*}
+    [[ -z ${!name:-} ]] && printf -v "$name" '%s' "${line#*=}"
+  done <<< "$assignments"
+  return 0
+}
+
 # plugflow_scene DATA STEPS THERMO [ANGLE]: a plugflow scene that runs the
 # state in DATA (type 2 frozen) for STEPS steps with nothing written but the
 # log and an observables row every THERMO steps.
 plugflow_scene() {
+  law_defaults
   cat <<TOML
 [initial]
 lammps_data = "$1"
 frozen_types = [2]
 [gravity]
 angle_deg = ${4:-24.0}
-g = 1.0
+g = $G
 [contact]
-kn = 200000.0
-kt = 57142.857142857145
-gamma_n = 50.0
-gamma_t = ${GAMMA_T:-0.0}
-mu = 0.5
+kn = $KN
+kt = $KT
+gamma_n = $GAMMA_N
+gamma_t = $GAMMA_T
+mu = $MU
 [cohesion]
 A = 0.0
 [neighbour]
-skin = 0.1
+skin = $SKIN
 [run]
-dt = 1e-4
+dt = $DT
 steps = $2
 [output]
 dump_every = 0
@@ -68,10 +116,11 @@ log = false
 TOML
 }
 
-# GAMMA_T in the environment (default 0): the tangential damping of both
-# codes (LAMMPS: gamma_t and dampflag 1; with 0, dampflag 0 turns it off).
+# LAMMPS's gamma_t, xmu and dampflag for GAMMA_T and MU (gamma_t and
+# dampflag 1; with GAMMA_T = 0, dampflag 0 turns the damping off).
 lammps_tangential_damping() {
-  if [[ "$(calc "${GAMMA_T:-0} != 0")" == 1 ]]; then echo "${GAMMA_T} 0.5 1"; else echo "NULL 0.5 0"; fi
+  law_defaults
+  if [[ "$(calc "$GAMMA_T != 0")" == 1 ]]; then echo "$GAMMA_T $MU 1"; else echo "NULL $MU 0"; fi
 }
 
 # lammps_input DATA STEPS THERMO [ANGLE [PROCESSORS_LINE]]: the same run for
@@ -81,6 +130,7 @@ lammps_tangential_damping() {
 # session 11.
 lammps_input() {
   local sin cos
+  law_defaults
   read -r sin cos < <(/usr/bin/python3 -c "import math; t = math.radians(${4:-24.0}); print(repr(math.sin(t)), repr(math.cos(t)))")
   cat <<LMP
 units lj
@@ -91,16 +141,16 @@ comm_modify vel yes
 newton on
 ${5:-}
 read_data $1
-neighbor 0.1 bin
+neighbor $SKIN bin
 neigh_modify delay 0 every 1 check yes exclude type 2 2
-pair_style gran/hooke/history 200000 NULL 50 $(lammps_tangential_damping)
+pair_style gran/hooke/history $KN $KT $GAMMA_N $(lammps_tangential_damping)
 pair_coeff * *
 group mobile type 1
 group base type 2
 fix 1 mobile nve/sphere
 fix 2 base freeze
-fix 3 mobile gravity 1.0 vector $sin 0 -$cos
-timestep 1e-4
+fix 3 mobile gravity $G vector $sin 0 -$cos
+timestep $DT
 compute ke mobile ke
 compute rke mobile erotate/sphere
 thermo_style custom step c_ke c_rke

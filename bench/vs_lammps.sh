@@ -14,10 +14,16 @@
 # ANGLE=24 (degrees), THERMO=N (a thermo row every N steps in both codes;
 # default STEPS / 10) and PLUGFLOW=path/to/plugflow in the environment.
 #
-# Both codes: kn 2e5, kt 2/7 kn, gamma_n 50, gamma_t 0 (LAMMPS dampflag 0; GAMMA_T=25 in the environment: both damped),
-# mu 0.5, dt 1e-4, skin 0.1 (LAMMPS neighbor 0.1 bin, every step with
+# The law of both codes: from a run directory, its scene's (scene.toml:
+# contact kn, kt, gamma_n, gamma_t, mu; run.dt; neighbour.skin; gravity g
+# and angle_deg; a scene with cohesion, A != 0, is refused with exit status
+# 2: LAMMPS has no such law); from a data file, the paper's: kn 2e5, kt 2/7
+# kn, gamma_n 50, gamma_t 0, mu 0.5, dt 1e-4, skin 0.1, g 1, 24 degrees.
+# KN, KT, GAMMA_N, GAMMA_T, MU, DT, SKIN, G and ANGLE in the environment
+# override either (GAMMA_T=25: both damped). LAMMPS: dampflag 0 when
+# gamma_t = 0, else 1; neighbor SKIN bin, every step with
 # check), frozen type 2 (fix freeze; no base-base pairs), nve/sphere, gravity
-# 1 along (sin, 0, -cos), newton on, comm_modify vel yes; plugflow writes no
+# G along (sin, 0, -cos), newton on, comm_modify vel yes; plugflow writes no
 # dump frames, checkpoints or contact log. LAMMPS with 2 ranks: processors
 # 2 1 1 (the box split in x, both ranks get work), OMP_NUM_THREADS=1, and
 # Open MPI's default wait (ranks poll while they wait, as plugflow's OpenMP
@@ -39,10 +45,15 @@ source "$root/bench/common.sh"
 state=${1:?usage: vs_lammps.sh STATE.data|RUN_DIR [STEPS] [PAIRS]}
 steps=${2:-20000}
 pairs=${3:-3}
-angle=${ANGLE:-24}
 thermo=${THERMO:-$(( steps / 10 > 0 ? steps / 10 : 1 ))}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+if [[ -d $state ]]; then
+  [[ -f $state/scene.toml ]] || { echo "vs_lammps.sh: $state: no scene.toml (wanted a plugflow run directory)" >&2; exit 2; }
+  law_of_scene "$state/scene.toml"
+fi
+law_defaults
+angle=${ANGLE:-${SCENE_ANGLE:-24}}
 if [[ -d $state ]]; then
   "$plugflow" export-lammps "$state" -o "$work/start.data"
   name=$(basename "$(cd "$state" && pwd)")
@@ -50,7 +61,7 @@ else
   cp "$state" "$work/start.data"
   name=$(basename "$state" .data)
 fi
-[[ "$(calc "${GAMMA_T:-0} != 0")" == 1 ]] && name+="_gamma_t${GAMMA_T}"
+[[ "$(calc "$GAMMA_T != 0")" == 1 ]] && name+="_gamma_t${GAMMA_T}"
 [[ -n "${THERMO:-}" ]] && name+="_thermo${THERMO}"
 lammps_input start.data "$steps" "$thermo" "$angle" > "$work/in_1.lmp"
 lammps_input start.data "$steps" "$thermo" "$angle" "processors 2 1 1" > "$work/in_2.lmp"
@@ -106,7 +117,7 @@ mkdir -p "$root/bench/results"
   machine
   echo "# 1 thread / 1 rank pinned to cpu $pin_cpu (PIN_CPU)"
   echo "# LAMMPS $(lmp -h | sed -n 's/.*Simulator - //p' | head -1), $(mpirun --version 2>&1 | head -1)"
-  echo "# state: $state ($total grains, $mobile mobile), $steps steps from it, theta = $angle, A = 0, gamma_t = ${GAMMA_T:-0}, dt = 1e-4, skin 0.1"
+  echo "# state: $state ($total grains, $mobile mobile), $steps steps from it, theta = $angle, A = 0, kn = $KN, kt = $KT, gamma_n = $GAMMA_N, gamma_t = $GAMMA_T, mu = $MU, dt = $DT, skin $SKIN, g = $G"
   echo "# alternating runs (plugflow 1, lammps 1, plugflow 2, lammps 2) x $pairs; medians; grain-steps/s = mobile grains x steps / loop time"
   printf "%-9s %7s %10s %14s %10s %14s %10s\n" code threads "loop s" "(min-max)" "wall s" "grain-steps/s" "ns/g-step"
   declare -A rate_of
