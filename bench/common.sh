@@ -65,7 +65,7 @@ def get(table, key, default):
 if get("cohesion", "A", 0.0) != 0.0:
     sys.exit(f"{path}: cohesion.A = {get('cohesion', 'A', 0.0)!r}: LAMMPS gran/hooke/history has no cohesion; wanted A = 0")
 kn = get("contact", "kn", 2e5)
-for name, value in [("KN", kn), ("KT", get("contact", "kt", 2.0 / 7.0 * kn)),
+for name, value in [("KN", kn), ("KT", get("contact", "kt", kn * 2.0 / 7.0)),
                     ("GAMMA_N", get("contact", "gamma_n", 50.0)), ("GAMMA_T", get("contact", "gamma_t", 0.0)),
                     ("MU", get("contact", "mu", 0.5)), ("DT", get("run", "dt", 1e-4)),
                     ("SKIN", get("neighbour", "skin", 0.1)), ("G", get("gravity", "g", 1.0)),

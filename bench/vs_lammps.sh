@@ -21,8 +21,8 @@
 # kn, gamma_n 50, gamma_t 0, mu 0.5, dt 1e-4, skin 0.1, g 1, 24 degrees.
 # KN, KT, GAMMA_N, GAMMA_T, MU, DT, SKIN, G and ANGLE in the environment
 # override either (GAMMA_T=25: both damped). LAMMPS: dampflag 0 when
-# gamma_t = 0, else 1; neighbor SKIN bin, every step with
-# check), frozen type 2 (fix freeze; no base-base pairs), nve/sphere, gravity
+# gamma_t = 0, else 1; neighbor SKIN bin, rebuilt when needed, checked every
+# step; frozen type 2 (fix freeze; no base-base pairs), nve/sphere, gravity
 # G along (sin, 0, -cos), newton on, comm_modify vel yes; plugflow writes no
 # dump frames, checkpoints or contact log. LAMMPS with 2 ranks: processors
 # 2 1 1 (the box split in x, both ranks get work), OMP_NUM_THREADS=1, and
