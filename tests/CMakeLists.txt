@@ -18,7 +18,9 @@ add_test(NAME "slurm: job script runs, resumes and requeues (stub sbatch/scontro
 # PLUGFLOW_KERNEL_AB_CHECK): B, the kernel compiled a second time under
 # renamed symbols, must take A's trajectory bit for bit, on 1 and 2
 # threads, on the dense cohesive and damped pile (the full kernel path).
-if(TARGET kernel_ab)
+# Not when kernel_ab is configured against another tree (PLUGFLOW_AB_DIR):
+# then its trajectories may rightly differ.
+if(TARGET kernel_ab AND NOT PLUGFLOW_AB_DIR)
   foreach(threads 1 2)
     set(name "bench: kernel_ab A/A on ${threads} thread(s) stays bitwise equal")
     add_test(NAME "${name}" COMMAND kernel_ab ${CMAKE_CURRENT_SOURCE_DIR}/data/restart/dense_pile.toml 60 --warm 5)
