@@ -51,16 +51,14 @@ trap 'rm -rf "$work"' EXIT
 if [[ -d $state ]]; then
   [[ -f $state/scene.toml ]] || { echo "vs_lammps.sh: $state: no scene.toml (wanted a plugflow run directory)" >&2; exit 2; }
   law_of_scene "$state/scene.toml"
-fi
-law_defaults
-angle=${ANGLE:-${SCENE_ANGLE:-24}}
-if [[ -d $state ]]; then
   "$plugflow" export-lammps "$state" -o "$work/start.data"
   name=$(basename "$(cd "$state" && pwd)")
 else
   cp "$state" "$work/start.data"
   name=$(basename "$state" .data)
 fi
+law_defaults
+angle=${ANGLE:-${SCENE_ANGLE:-24}}
 [[ "$(calc "$GAMMA_T != 0")" == 1 ]] && name+="_gamma_t${GAMMA_T}"
 [[ -n "${THERMO:-}" ]] && name+="_thermo${THERMO}"
 lammps_input start.data "$steps" "$thermo" "$angle" > "$work/in_1.lmp"
