@@ -610,8 +610,15 @@ class GroupHistory {
 
 }  // namespace
 
-void NeighbourList::reorder(const GrainStore& grains, const Box& box) {
+void NeighbourList::reorder(const GrainStore& grains, const Box& box, const double* pos3) {
   const std::size_t n = count.size();
+  const auto position = [&](std::size_t i, double p[3]) {
+    if (pos3) {
+      std::memcpy(p, pos3 + 3 * i, 3 * sizeof(double));
+    } else {
+      p[0] = grains.x[i], p[1] = grains.y[i], p[2] = grains.z[i];
+    }
+  };
   history_blocks.ensure_threads(omp_get_max_threads());
 #pragma omp parallel if (n > parallel_threshold())
   {
@@ -638,11 +645,15 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box) {
         }
         Key* keys = listed <= 64 ? keys_on_stack : key_spill.data();
         std::uint32_t* from = listed <= 64 ? from_on_stack : from_spill.data();
+        double pi[3];
+        position(i, pi);
         for (std::size_t k = 0; k < listed; ++k) {
           const std::uint32_t j = neighbour[slot(i, k)];
-          const double dx = near_image(grains.x[i] - grains.x[j], box.lx);
-          const double dy = near_image(grains.y[i] - grains.y[j], box.ly);
-          const double dz = grains.z[i] - grains.z[j];
+          double pj[3];
+          position(j, pj);
+          const double dx = near_image(pi[0] - pj[0], box.lx);
+          const double dy = near_image(pi[1] - pj[1], box.ly);
+          const double dz = pi[2] - pj[2];
           keys[k] = {dx * dx + dy * dy + dz * dz, grains.id[j]};
           from[k] = static_cast<std::uint32_t>(k);
         }

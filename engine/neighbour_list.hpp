@@ -113,7 +113,11 @@ class NeighbourList {
   // Puts each grain's slots nearest first now (ties by id), as a build
   // would order them, without searching for new neighbours: a list that
   // lives long (FlowReference) keeps its touching slots in its first rows.
-  void reorder(const GrainStore& grains, const Box& box);
+  // The positions are the store's, or, given `pos3`, the fused step's
+  // records (x y z per grain, GrainRecords::pos3), which hold the state
+  // the store is behind: so a reorder between fused steps neither writes
+  // the state back to the store nor packs it again.
+  void reorder(const GrainStore& grains, const Box& box, const double* pos3 = nullptr);
   // Each grain's partners in slot order, grain after grain, if the list was
   // reordered since its build (else empty: the build's order); and, on a
   // list built from the same positions, that order again (a restart).

@@ -116,13 +116,14 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   measured_ahead_ = false;
   const bool moved_far =
       ahead_ ? ahead_expired_ : list_expired(kick_and_drift(grains, list.flow, settings.dt, settings.skin));
-  // The build and the reorder read the store, which the fused step left
-  // behind its records.
-  if (moved_far || reorder_due_) records.write_back(grains, list.flow);
+  // The build reads the store, which the fused step left behind its
+  // records; a reorder reads the records themselves (they stay current,
+  // and the next fused step does not pack them again).
+  if (moved_far) records.write_back(grains, list.flow);
   ahead_ = false;
   ++step;
   if (moved_far) rebuild();
-  else if (reorder_due_) list.reorder(grains, box);
+  else if (reorder_due_) list.reorder(grains, box, records.store_behind ? records.pos3.data() : nullptr);
   reorder_due_ = false;
   ForceRequest r = request(true, measure, virial);
   r.kick = true;

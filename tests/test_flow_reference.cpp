@@ -7,6 +7,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
 #include <random>
@@ -333,4 +334,56 @@ TEST_CASE("flow reference: 1 and 2 threads, and a restart after a reorder, give 
   CHECK(resumed.list.builds() == one.list.builds());
   omp_set_num_threads(omp_get_num_procs());
   parallel_threshold() = threshold;
+}
+
+TEST_CASE("flow reference: a reorder between fused steps reads the records, and the run stays bit for bit") {
+  // The engine reorders from the records the fused step leaves (the store
+  // behind them), without writing the state back. Against the reorder of
+  // the same state written back to the store: the same slots; and a run of
+  // fused steps throughout against one whose state goes back to the store
+  // before every step: the same run.
+  auto state = [](Simulation& sim) {
+    sim.records.write_back(sim.grains, sim.list.flow);
+    std::vector<double> s;
+    const GrainStore& g = sim.grains;
+    for (std::size_t i = 0; i < g.size(); ++i)
+      for (double v : {g.x[i], g.y[i], g.z[i], g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i]}) s.push_back(v);
+    return s;
+  };
+  auto slots = [](const Simulation& sim) {
+    std::vector<double> s;
+    for (std::size_t i = 0; i < sim.grains.size(); ++i)
+      for (std::size_t k = 0; k < sim.list.count[i]; ++k) {
+        const std::size_t at = sim.list.slot(i, k);
+        const std::array<double, 3> u = sim.list.history_of(at);
+        s.insert(s.end(), {static_cast<double>(sim.list.neighbour[at]), static_cast<double>(sim.list.flags[at]), u[0], u[1], u[2]});
+      }
+    return s;
+  };
+  Simulation kept = sheared_gas(shear, 0.3, 0.0);
+  kept.setup();
+  Simulation written = kept;
+  std::size_t reorders = 0;
+  for (int k = 1; k <= 900; ++k) {
+    if (k == 450) {  // the list is old by now: a reorder moves many slots
+      REQUIRE(kept.records.store_behind);
+      Simulation from_records = kept, from_store = kept;
+      from_records.list.reorder(from_records.grains, from_records.box, from_records.records.pos3.data());
+      from_store.records.write_back(from_store.grains, from_store.list.flow);
+      from_store.list.reorder(from_store.grains, from_store.box);
+      CHECK(slots(from_records) != slots(kept));
+      CHECK(slots(from_records) == slots(from_store));
+    }
+    const std::int64_t builds = kept.list.builds();
+    const std::vector<std::uint32_t> before(kept.list.neighbour.begin(), kept.list.neighbour.end());
+    kept.advance(false, nullptr, true);
+    written.records.write_back(written.grains, written.list.flow);
+    written.advance(false, nullptr, true);
+    if (kept.list.builds() == builds &&
+        !std::equal(before.begin(), before.end(), kept.list.neighbour.begin(), kept.list.neighbour.end()))
+      ++reorders;
+  }
+  CHECK(reorders >= 2);
+  CHECK(kept.list.builds() == written.list.builds());
+  CHECK(state(kept) == state(written));
 }
