@@ -40,6 +40,19 @@ void GrainRecords::write_back(GrainStore& g, FlowReference& flow) {
   store_behind = false;
 }
 
+void GrainRecords::write_back_for_build(GrainStore& g) {
+  if (!store_behind) return;
+  if (!current_for(g.size())) throw std::logic_error("GrainRecords::write_back_for_build: the records are not of this store");
+  for (AlignedVector<double>* v : {&next_pos3, &next_vel3, &next_rot3}) AlignedVector<double>().swap(*v);
+  AlignedVector<BuildReference>().swap(built);
+  valid = false;
+  const std::size_t grains = g.size();
+  unpack(pos3, g.x, g.y, g.z, grains);
+  unpack(vel3, g.vx, g.vy, g.vz, grains);
+  unpack(rot3, g.wx, g.wy, g.wz, grains);
+  store_behind = false;
+}
+
 void GrainRecords::release_next(GrainStore& g, FlowReference& flow) {
   for (AlignedVector<double>* v : {&next_pos3, &next_vel3, &next_rot3}) AlignedVector<double>().swap(*v);
   if (g.build_positions_released()) {  // the fused step holds them here (grain_records.hpp)

@@ -76,6 +76,11 @@ struct GrainRecords {
   // fused step packs them from the store). The store's forces stay
   // released: a list build needs none.
   void write_back(GrainStore& g, FlowReference& flow);
+  // The same before a list build, which sets the build positions and the
+  // flow's per-grain values anew: the build reference is freed without
+  // giving them back, and they stay released until the build (48 B per
+  // grain fewer at its peak).
+  void write_back_for_build(GrainStore& g);
   // Frees the next records and the build reference (an evaluation that
   // is not fused needs neither), which first gives the store its build
   // positions and the flow its per-grain values back where the fused step

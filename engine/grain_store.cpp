@@ -60,13 +60,10 @@ std::size_t GrainStore::add(std::int64_t grain_id, double px, double py, double 
 }
 
 void GrainStore::permute(const std::vector<std::size_t>& order) {
-  if (kinematics_released() || build_positions_released())
+  if (kinematics_released())
     throw std::logic_error("GrainStore::permute: the state is in the force kernel's records (write_back first)");
-  const bool forces_released = fx.size() != size();
-  const void* forces[] = {&fx, &fy, &fz, &tx, &ty, &tz};
   for_each_field([&](std::string_view, auto& field) {
-    if (forces_released && std::find(std::begin(forces), std::end(forces), &field) != std::end(forces))
-      return;  // released (release_forces): the next evaluation writes them
+    if (field.size() != size()) return;  // released forces or build positions: the next evaluation or build writes them
     auto copy = field;
     for (std::size_t k = 0; k < order.size(); ++k) field[k] = copy[order[k]];
   });

@@ -75,7 +75,9 @@ struct GrainStore {
   // Appends one grain at rest; returns its index.
   std::size_t add(std::int64_t grain_id, double px, double py, double pz, double r, double m,
                   bool is_frozen, std::int32_t grain_type = 1);
-  // new_store[k] = old_store[order[k]] for every field.
+  // new_store[k] = old_store[order[k]] for every field but those released
+  // (the forces, the build positions: the next evaluation or list build
+  // writes them); not while the kinematics are released.
   void permute(const std::vector<std::size_t>& order);
 };
 

@@ -119,7 +119,7 @@ void Simulation::advance(bool measure, std::vector<double>* virial, bool drift_n
   // The build reads the store, which the fused step left behind its
   // records; a reorder reads the records themselves (they stay current,
   // and the next fused step does not pack them again).
-  if (moved_far) records.write_back(grains, list.flow);
+  if (moved_far) records.write_back_for_build(grains);
   ahead_ = false;
   ++step;
   if (moved_far) rebuild();

@@ -338,7 +338,8 @@ TEST_CASE("flow reference: 1 and 2 threads, and a restart after a reorder, give 
 
 TEST_CASE("flow reference: a reorder between fused steps reads the records, and the run stays bit for bit") {
   // The engine reorders from the records the fused step leaves (the store
-  // behind them), without writing the state back. Against the reorder of
+  // behind them), without writing the state back, and builds after writing
+  // back only the kinematics. Against the reorder of
   // the same state written back to the store: the same slots; and a run of
   // fused steps throughout against one whose state goes back to the store
   // before every step: the same run.
@@ -384,6 +385,9 @@ TEST_CASE("flow reference: a reorder between fused steps reads the records, and 
       ++reorders;
   }
   CHECK(reorders >= 2);
+  // Builds too: the engine frees the build reference before a build
+  // without giving the store its build positions back (write_back_for_build).
+  CHECK(kept.list.builds() >= 3);
   CHECK(kept.list.builds() == written.list.builds());
   CHECK(state(kept) == state(written));
 }
