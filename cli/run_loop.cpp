@@ -174,8 +174,10 @@ RunOutcome RunLoop::run() {
   step_start_ = sim_.step;
   std::vector<double> virial;
   if (sim_.step == 0) {
-    write_frame(sim_.initial_virial);
-    std::vector<double>().swap(sim_.initial_virial);  // 72 B per grain, needed only for this frame
+    dump_->write_frame(sim_.step, sim_.time(), sim_.grains,  // the virial in pieces: never 72 B per grain at once
+                       [this](std::size_t first, std::size_t count, std::vector<double>& out) {
+                         sim_.initial_virial(first, count, out);
+                       });
     write_observables();
   }
   // A resume at the step where the run stopped as steady stops again.

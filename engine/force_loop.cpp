@@ -278,8 +278,14 @@ class Kernel {
       auto run_block = [&](std::size_t b, const RecordsOut& out) {
         LaneTally t;
         std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
-        for (std::size_t G = b * kBlockGroups; G < std::min(groups, (b + 1) * kBlockGroups); ++G)
-          group(G, t, ended, rows, out);
+        std::size_t G0 = b * kBlockGroups, G1 = std::min(groups, (b + 1) * kBlockGroups);
+        if constexpr (kVirial) {
+          if (req_.virial_grains > 0) {  // only the groups of those grains
+            G0 = std::max(G0, req_.virial_first / kGroupSize);
+            G1 = std::min(G1, (req_.virial_first + req_.virial_grains + kGroupSize - 1) / kGroupSize);
+          }
+        }
+        for (std::size_t G = G0; G < G1; ++G) group(G, t, ended, rows, out);
         scratch_.partial[b] = t.sum();
       };
       // In place (the fused step on a large store, records_in_place_from),
@@ -971,8 +977,12 @@ class Kernel {
     }
     if constexpr (kVirial) {
       double* virial = req_.virial->data();
-      for (std::size_t l = 0; l < valid; ++l)
-        for (int c = 0; c < 9; ++c) virial[9 * (i0 + l) + c] = vir[c][l];
+      const std::size_t first = req_.virial_first, last = req_.virial_grains > 0 ? first + req_.virial_grains : n;
+      for (std::size_t l = 0; l < valid; ++l) {
+        const std::size_t i = i0 + l;
+        if (i < first || i >= last) continue;
+        for (int c = 0; c < 9; ++c) virial[9 * (i - first) + c] = vir[c][l];
+      }
     }
     // Lanes past the end hold zeros throughout (no slots, no velocity).
     t.work_gravity += work_gravity;
@@ -1022,7 +1032,12 @@ EnergyTally with_flags(F&& f, bool first, Bools... rest) {
 
 EnergyTally compute_forces(GrainStore& grains, NeighbourList& list, const Box& box, const ContactParams& p,
                            const ForceRequest& request) {
-  if (request.virial) request.virial->assign(9 * grains.size(), 0.0);
+  if (request.virial_grains > 0) {
+    if (!request.virial || request.advance_history || request.kick || request.drift_next ||
+        request.virial_first + request.virial_grains > grains.size())
+      throw std::logic_error("compute_forces: a virial of some grains only is for a state already evaluated before the first step");
+  }
+  if (request.virial) request.virial->assign(9 * (request.virial_grains > 0 ? request.virial_grains : grains.size()), 0.0);
   const Laws laws_in{{p.kn, p.gamma_n},
                      {p.cohesion_A, 1.0 / (p.cohesion_ell * p.cohesion_ell), -p.cohesion_ell * p.cohesion_cutoff},
                      p.kt,

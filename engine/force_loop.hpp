@@ -62,6 +62,13 @@ struct ForceRequest {
   // drift_next, which leaves the state there). Null: the kernel packs its
   // own on every call.
   GrainRecords* records = nullptr;
+  // With virial: only grains virial_first .. virial_first + virial_grains
+  // - 1 (0: every grain), whose groups alone are evaluated; the virial
+  // holds 9 values for each of them. For another look at a state already
+  // evaluated, before the first step (no history step, no kick): the other
+  // groups' forces stay as they were, and the tally counts only these
+  // groups (Simulation::initial_virial, a frame's virial piece by piece).
+  std::size_t virial_first = 0, virial_grains = 0;
 };
 
 // Computes fx..tz for every grain (zero for frozen ones) and the tally.

@@ -84,7 +84,7 @@ MemoryCensus memory_census(const Simulation& sim) {
              {"begins", begins},
              {"flow", flow},
              {"kernel", force_buffer_bytes() + sim.records.bytes()},
-             {"other", bytes_of(sim.initial_virial) + bytes_of(sim.ended_contacts)}};
+             {"other", bytes_of(sim.ended_contacts)}};
   read_resident(c.resident, c.peak_resident);
   const huge_pages::Usage arena = huge_pages::usage();
   c.arena_in_use = arena.in_use;

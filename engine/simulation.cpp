@@ -76,13 +76,24 @@ bool Simulation::list_expired(const DriftExtent& extent) {
 void Simulation::setup() {
   grains.shrink_to_fit();
   rebuild();
-  const EnergyTally tally = compute_forces(grains, list, box, params, request(false, true, &initial_virial));
+  const EnergyTally tally = compute_forces(grains, list, box, params, request(false, true, nullptr));
   check_health(tally);
   budget = EnergyBudget{};
   budget.initial_kinetic = kinetic_energy(grains).total();
   budget.initial_telescoping = tally.telescoping;
   account(tally);
   last_measured = tally;
+}
+
+void Simulation::initial_virial(std::size_t first, std::size_t count, std::vector<double>& out) {
+  if (step != 0 || ahead_ || records.store_behind)
+    throw std::logic_error("Simulation::initial_virial: only before the first step");
+  ForceRequest r = request(false, true, &out);
+  r.virial_first = first;
+  r.virial_grains = count;
+  std::vector<ContactEnd> none;  // (no contact begins or ends again: the same state)
+  if (r.ended) r.ended = &none;
+  compute_forces(grains, list, box, params, r);
 }
 
 void Simulation::restore_list(const ContactTable& history, const FlowReference& flow,

@@ -81,12 +81,18 @@ class Simulation {
   EnergyTally last_tally;      // of the last force evaluation
   EnergyTally last_measured;   // of the last evaluation that measured energies and contacts
   std::vector<ContactEnd> ended_contacts;  // drained by the contact log
-  std::vector<double> initial_virial;
-  std::optional<Observables> energy_reference;  // first row seen by check_energy      // per-grain virial of the evaluation in setup()
+  std::optional<Observables> energy_reference;  // first row seen by check_energy
 
   // Builds the list and evaluates the forces before the first step
   // (history not advanced). Call once on a fresh state.
   void setup();
+  // The per-grain virial (9 per grain, sum_j r_ij (x) F_ij / 2) of setup()'s
+  // evaluation, for grains first .. first + count - 1, into `out`: the
+  // step-0 frame's, asked for piece by piece (H5mdWriter::VirialPieces)
+  // instead of held for all grains at setup's peak (72 B per grain).
+  // Those grains' groups are evaluated again, bit for bit as setup() did;
+  // only before the first step.
+  void initial_virial(std::size_t first, std::size_t count, std::vector<double>& out);
   // Rebuilds the list from saved state without evaluating forces (resume):
   // around x_built, with the saved history, mean flow and slot order
   // (NeighbourList::slot_order; empty: as built).

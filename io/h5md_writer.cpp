@@ -124,6 +124,7 @@ struct H5mdWriter::Impl {
   std::vector<double> f64;
   std::vector<std::int64_t> i64;
   std::vector<std::int32_t> i32;
+  std::vector<double> virial_piece;  // a piece of a frame's virial (write_frame with VirialPieces), freed after it
 
   void flush_file() { checked(H5Fflush(file.get(), H5F_SCOPE_LOCAL), path, "cannot flush"); }
 
@@ -174,12 +175,25 @@ struct H5mdWriter::Impl {
     commit_observables();
   }
 
+  // A frame at `step` is written (false: the frame is the last one again,
+  // which is kept); a step before the last frame's is refused.
+  bool frame_due(std::int64_t step) const {
+    if (any_frame && step <= last_frame_step) {
+      if (step == last_frame_step) return false;
+      throw std::invalid_argument(path + ": frame at step " + std::to_string(step) + " after the frame at step " +
+                                  std::to_string(last_frame_step));
+    }
+    return true;
+  }
+
   void write_element(ElementIndex e, hid_t type, const void* data) {
     Series& s = elements[e];
     write_rows(s.value.get(), s.shape, frames, 1, type, data, path, s.name + "/value");
   }
 
-  void write_frame(std::int64_t step, double time, const GrainStore& g, const std::vector<double>& virial) {
+  // virial: the whole array (9 per grain), or else pieces from `pieces`.
+  void write_frame(std::int64_t step, double time, const GrainStore& g, const std::vector<double>* virial,
+                   const H5mdWriter::VirialPieces* pieces) {
     const std::size_t expected[] = {g.x.size(),       g.y.size(),       g.z.size(),  g.vx.size(), g.vy.size(),
                                     g.vz.size(),      g.wx.size(),      g.wy.size(), g.wz.size(), g.image_x.size(),
                                     g.image_y.size(), g.frozen.size(), g.id.size()};
@@ -187,9 +201,9 @@ struct H5mdWriter::Impl {
       if (size != n)
         throw std::invalid_argument(path + ": frame at step " + std::to_string(step) + " has " +
                                     std::to_string(size) + " grains, the dump " + std::to_string(n));
-    if (virial.size() != 9 * n)
+    if (virial && virial->size() != 9 * n)
       throw std::invalid_argument(path + ": frame at step " + std::to_string(step) + ": virial has " +
-                                  std::to_string(virial.size()) + " values, expected 9 per grain (" +
+                                  std::to_string(virial->size()) + " values, expected 9 per grain (" +
                                   std::to_string(9 * n) + ")");
 
     // Phase 1: value and time of every element (and buffered observables).
@@ -218,7 +232,23 @@ struct H5mdWriter::Impl {
     interleave(kOmega, column(g.wx), column(g.wy), column(g.wz), f64, H5T_NATIVE_DOUBLE);
     write_element(kId, H5T_NATIVE_INT64, g.id.data());
     interleave(kImage, column(g.image_x), column(g.image_y), zero, i32, H5T_NATIVE_INT32);
-    write_element(kVirial, H5T_NATIVE_DOUBLE, virial.data());
+    if (virial) {
+      write_element(kVirial, H5T_NATIVE_DOUBLE, virial->data());
+    } else {
+      Series& s = elements[kVirial];
+      set_rows(s.value.get(), s.shape, frames + 1, path, s.name + "/value");
+      for (std::size_t first = 0; first < n; first += kPieceGrains) {
+        const std::size_t count = std::min(kPieceGrains, n - first);
+        (*pieces)(first, count, virial_piece);
+        if (virial_piece.size() != 9 * count)
+          throw std::logic_error(path + ": frame at step " + std::to_string(step) + ": a virial piece of " +
+                                 std::to_string(virial_piece.size()) + " values for " + std::to_string(count) +
+                                 " grains");
+        write_row_part(s.value.get(), s.shape, frames, first, count, H5T_NATIVE_DOUBLE, virial_piece.data(), path,
+                       s.name + "/value");
+      }
+      std::vector<double>().swap(virial_piece);
+    }
     write_element(kFrozen, H5T_NATIVE_UINT8, g.frozen.data());
     for (Series& s : elements)
       write_rows(s.time.get(), {}, frames, 1, H5T_NATIVE_DOUBLE, &time, path, s.name + "/time");
@@ -513,13 +543,17 @@ void H5mdWriter::write_frame(std::int64_t step, double time, const GrainStore& g
                              const std::vector<double>& virial) {
   if (!impl_) closed_writer();
   Impl& w = *impl_;
-  if (w.any_frame && step <= w.last_frame_step) {
-    if (step == w.last_frame_step) return;
-    throw std::invalid_argument(w.path + ": frame at step " + std::to_string(step) + " after the frame at step " +
-                                std::to_string(w.last_frame_step));
-  }
+  if (!w.frame_due(step)) return;
   QuietErrors quiet;
-  w.write_frame(step, time, grains, virial);
+  w.write_frame(step, time, grains, &virial, nullptr);
+}
+
+void H5mdWriter::write_frame(std::int64_t step, double time, const GrainStore& grains, const VirialPieces& virial) {
+  if (!impl_) closed_writer();
+  Impl& w = *impl_;
+  if (!w.frame_due(step)) return;
+  QuietErrors quiet;
+  w.write_frame(step, time, grains, nullptr, &virial);
 }
 
 void H5mdWriter::write_observables(const Observables& o) {

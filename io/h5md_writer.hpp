@@ -55,6 +55,7 @@
 // Not covered: power loss or a kernel crash (nothing is fsync'ed).
 #include <cstdint>
 #include <memory>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -95,6 +96,12 @@ class H5mdWriter {
   // is written once), an earlier step throws std::invalid_argument.
   void write_frame(std::int64_t step, double time, const GrainStore& grains,
                    const std::vector<double>& virial);
+  // The same, with the virial asked for piece by piece: virial(first,
+  // count, out) puts the 9 values of grains first .. first + count - 1 in
+  // `out`. The caller need not hold 72 B per grain for the frame (the
+  // step-0 frame: Simulation::initial_virial).
+  using VirialPieces = std::function<void(std::size_t first, std::size_t count, std::vector<double>& out)>;
+  void write_frame(std::int64_t step, double time, const GrainStore& grains, const VirialPieces& virial);
   // Buffers one row of every Observables field; rows reach the file in
   // batches (every 256 rows, at each frame, at flush() and at close). Same
   // rule for steps as write_frame().

@@ -71,7 +71,7 @@ double bond_force(const Lattice& l, double kn, double b) {
 
 // Builds the lattice in the engine, evaluates the forces once (setup(): the
 // evaluation before the first step, grains at rest) and returns it; the
-// per-grain virial of that evaluation is sim.initial_virial.
+// per-grain virial of that evaluation is setup_virial(sim).
 Simulation lattice_simulation(const Lattice& l) {
   Simulation sim = plugflow::testing::empty_simulation(l.nx * l.ax, l.ny * l.ay);  // gravity off
   sim.params.cohesion_A = l.cohesion_A;
@@ -83,14 +83,22 @@ Simulation lattice_simulation(const Lattice& l) {
         plugflow::testing::add_grain(sim, id++, (i + 0.5) * l.ax + k * l.s, (j + 0.5) * l.ay, (k + 0.5) * l.c, 0, 0,
                                      0, k < 0);
   sim.setup();
-  REQUIRE(sim.initial_virial.size() == 9 * sim.grains.size());
   return sim;
+}
+
+// setup()'s per-grain virial, for every grain (as the step-0 frame asks for it, in one piece).
+std::vector<double> setup_virial(Simulation& sim) {
+  std::vector<double> v;
+  sim.initial_virial(0, sim.grains.size(), v);
+  REQUIRE(v.size() == 9 * sim.grains.size());
+  return v;
 }
 
 // Writes `frames` frames of the simulation's grains with its setup virial.
 void write_dump(const std::filesystem::path& dir, Simulation& sim, int frames = 1) {
   H5mdWriter w((dir / "dump.h5").string(), sim.box, sim.grains.size());
-  for (int f = 0; f < frames; ++f) w.write_frame(f, f, sim.grains, sim.initial_virial);
+  const std::vector<double> virial = setup_virial(sim);
+  for (int f = 0; f < frames; ++f) w.write_frame(f, f, sim.grains, virial);
   w.close();
 }
 
@@ -170,11 +178,12 @@ TEST_CASE("analysis stress: compressed simple-cubic lattice, sigma_aa = kn delta
   const double kn = sim.params.kn;
   // the engine's own check of what it was given: every mobile grain holds W_aa = a f
   const double f = kn * (1.0 - l.ax);
+  const std::vector<double> virial = setup_virial(sim);
   for (std::size_t i = 0; i < sim.grains.size(); ++i) {
     if (sim.grains.frozen[i]) continue;
     const bool top = sim.grains.z[i] > (l.layers - 1) * l.c;
-    CHECK(sim.initial_virial[9 * i + 0] == doctest::Approx(l.ax * f).epsilon(kRel));
-    CHECK(sim.initial_virial[9 * i + 8] == doctest::Approx((top ? 0.5 : 1.0) * l.c * f).epsilon(kRel));
+    CHECK(virial[9 * i + 0] == doctest::Approx(l.ax * f).epsilon(kRel));
+    CHECK(virial[9 * i + 8] == doctest::Approx((top ? 0.5 : 1.0) * l.c * f).epsilon(kRel));
   }
   write_dump(dir.path, sim);
   const an::Profiles p = lattice_profiles(dir.path, l);
@@ -255,6 +264,7 @@ TEST_CASE("analysis stress: kinetic part and temperature of a uniform flow with 
   const std::size_t n = sim.grains.size(), slabs = l.layers;
   std::vector<std::vector<double>> v(frames, std::vector<double>(3 * n, 0.0));
   {
+    const std::vector<double> virial = setup_virial(sim);
     H5mdWriter w((dir.path / "dump.h5").string(), sim.box, n);
     for (int f = 0; f < frames; ++f) {
       for (std::size_t i = 0; i < n; ++i) {
@@ -264,7 +274,7 @@ TEST_CASE("analysis stress: kinetic part and temperature of a uniform flow with 
         sim.grains.vy[i] = v[f][3 * i + 1];
         sim.grains.vz[i] = v[f][3 * i + 2];
       }
-      w.write_frame(f, f, sim.grains, sim.initial_virial);
+      w.write_frame(f, f, sim.grains, virial);
     }
     w.close();
   }
