@@ -35,19 +35,21 @@ void Simulation::rebuild() {
   release_force_buffers();  // stale between steps; the history table takes their memory
   records.release();        // (the store is up to date: Simulation::advance wrote them back)
   const FlowReference previous_flow = list.flow.take_profile();  // A is fitted from it after the build
-  const ContactTable history = list.extract_history(grains);
-  for (std::size_t i = 0; i < grains.size(); ++i) {
-    grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
-    grains.image_y[i] += Box::wrap(grains.y[i], box.ly);
-  }
-  list.track_begins = settings.log_contacts;
-  if (settings.sort_every_builds > 0) {
-    if (list.builds() % settings.sort_every_builds == 0)
-      grains.permute(cell_sort_order(grains, box, NeighbourList::cell_size(grains, interaction_reach(), settings.skin)));
-    list.build_balanced(grains, box, interaction_reach(), settings.skin, history);
-  } else {
-    list.build(grains, box, interaction_reach(), settings.skin, history);
-  }
+  {
+    const ContactTable history = list.extract_history(grains);
+    for (std::size_t i = 0; i < grains.size(); ++i) {
+      grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
+      grains.image_y[i] += Box::wrap(grains.y[i], box.ly);
+    }
+    list.track_begins = settings.log_contacts;
+    if (settings.sort_every_builds > 0) {
+      if (list.builds() % settings.sort_every_builds == 0)
+        grains.permute(cell_sort_order(grains, box, NeighbourList::cell_size(grains, interaction_reach(), settings.skin)));
+      list.build_balanced(grains, box, interaction_reach(), settings.skin, history);
+    } else {
+      list.build(grains, box, interaction_reach(), settings.skin, history);
+    }
+  }  // the history table (56 B per contact) is freed before the build positions are set: not at the build's peak
   grains.x_built = grains.x;
   grains.y_built = grains.y;
   grains.z_built = grains.z;
