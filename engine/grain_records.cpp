@@ -32,20 +32,20 @@ void GrainRecords::write_back(GrainStore& g, FlowReference& flow) {
   if (!store_behind) return;
   if (!current_for(g.size())) throw std::logic_error("GrainRecords::write_back: the records are not of this store");
   release_next(g, flow);  // before the store takes its x, v and w again: the peak stays one copy of the state
-  // (Not the forces: the evaluation that follows writes them, or releases them.)
-  const std::size_t grains = g.size();
-  unpack(pos3, g.x, g.y, g.z, grains);
-  unpack(vel3, g.vx, g.vy, g.vz, grains);
-  unpack(rot3, g.wx, g.wy, g.wz, grains);
-  store_behind = false;
+  unpack_kinematics(g);
 }
 
 void GrainRecords::write_back_for_build(GrainStore& g) {
   if (!store_behind) return;
   if (!current_for(g.size())) throw std::logic_error("GrainRecords::write_back_for_build: the records are not of this store");
   for (AlignedVector<double>* v : {&next_pos3, &next_vel3, &next_rot3}) AlignedVector<double>().swap(*v);
-  AlignedVector<BuildReference>().swap(built);
+  AlignedVector<BuildReference>().swap(built);  // (the build positions and the flow stay released)
   valid = false;
+  unpack_kinematics(g);
+}
+
+void GrainRecords::unpack_kinematics(GrainStore& g) {
+  // (Not the forces: the evaluation that follows writes them, or releases them.)
   const std::size_t grains = g.size();
   unpack(pos3, g.x, g.y, g.z, grains);
   unpack(vel3, g.vx, g.vy, g.vz, grains);

@@ -96,6 +96,11 @@ struct GrainRecords {
   // build reference holds).
   void release();
   std::size_t bytes() const;
+
+ private:
+  // x, v, w from the records into the store, each record array freed once
+  // it is out; the store is then up to date.
+  void unpack_kinematics(GrainStore& g);
 };
 
 }  // namespace plugflow
