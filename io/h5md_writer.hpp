@@ -54,8 +54,8 @@
 //
 // Not covered: power loss or a kernel crash (nothing is fsync'ed).
 #include <cstdint>
-#include <memory>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
