@@ -209,7 +209,7 @@ class Kernel {
       if constexpr (kMeasure)
         for (AlignedVector<double>* a : {&g_.x, &g_.y, &g_.z, &g_.vx, &g_.vy, &g_.vz, &g_.wx, &g_.wy, &g_.wz})
           if (a->size() != n) a->resize(n);
-      rec.built.resize(groups);
+      if (records_current) rec.built.resize(groups);  // (else once the store's x, v and w are released, below)
       // The second copy of the records only where they are not written in place.
       for (AlignedVector<double>* v : {&rec.next_pos3, &rec.next_vel3, &rec.next_rot3}) {
         if (in_place) AlignedVector<double>().swap(*v);
@@ -261,6 +261,7 @@ class Kernel {
 #pragma omp single
           {
             if constexpr (!kMeasure) g_.release_spins();
+            rec.built.resize(groups);  // in the memory of the store's x, v and w
           }
 #pragma omp for schedule(static)
           for (std::size_t G = 0; G < groups; ++G) rec.pack_build_reference(G, g_, list_.flow);
