@@ -339,10 +339,10 @@ TEST_CASE("flow reference: 1 and 2 threads, and a restart after a reorder, give 
 TEST_CASE("flow reference: a reorder between fused steps reads the records, and the run stays bit for bit") {
   // The engine reorders from the records the fused step leaves (the store
   // behind them), without writing the state back, and builds after writing
-  // back only the kinematics. Against the reorder of
-  // the same state written back to the store: the same slots; and a run of
-  // fused steps throughout against one whose state goes back to the store
-  // before every step: the same run.
+  // back only the kinematics. Against the reorder of the same state
+  // written back to the store: the same slots; and a run of fused steps
+  // throughout against one whose state goes back to the store before every
+  // step: the same run.
   auto state = [](Simulation& sim) {
     sim.records.write_back(sim.grains, sim.list.flow);
     std::vector<double> s;
