@@ -28,23 +28,14 @@ void unpack(AlignedVector<double>& records, AlignedVector<double>& a, AlignedVec
 
 }  // namespace
 
-void GrainRecords::write_back(GrainStore& g, FlowReference& flow) {
+void GrainRecords::write_back(GrainStore& g, FlowReference& flow) { write_back(g, &flow); }
+
+void GrainRecords::write_back_for_build(GrainStore& g) { write_back(g, nullptr); }
+
+void GrainRecords::write_back(GrainStore& g, FlowReference* flow) {
   if (!store_behind) return;
   if (!current_for(g.size())) throw std::logic_error("GrainRecords::write_back: the records are not of this store");
   release_next(g, flow);  // before the store takes its x, v and w again: the peak stays one copy of the state
-  unpack_kinematics(g);
-}
-
-void GrainRecords::write_back_for_build(GrainStore& g) {
-  if (!store_behind) return;
-  if (!current_for(g.size())) throw std::logic_error("GrainRecords::write_back_for_build: the records are not of this store");
-  for (AlignedVector<double>* v : {&next_pos3, &next_vel3, &next_rot3}) AlignedVector<double>().swap(*v);
-  AlignedVector<BuildReference>().swap(built);  // (the build positions and the flow stay released)
-  valid = false;
-  unpack_kinematics(g);
-}
-
-void GrainRecords::unpack_kinematics(GrainStore& g) {
   // (Not the forces: the evaluation that follows writes them, or releases them.)
   const std::size_t grains = g.size();
   unpack(pos3, g.x, g.y, g.z, grains);
@@ -53,9 +44,10 @@ void GrainRecords::unpack_kinematics(GrainStore& g) {
   store_behind = false;
 }
 
-void GrainRecords::release_next(GrainStore& g, FlowReference& flow) {
+void GrainRecords::release_next(GrainStore& g, FlowReference* flow_given) {
   for (AlignedVector<double>* v : {&next_pos3, &next_vel3, &next_rot3}) AlignedVector<double>().swap(*v);
-  if (g.build_positions_released()) {  // the fused step holds them here (grain_records.hpp)
+  if (flow_given && g.build_positions_released()) {  // the fused step holds them here (grain_records.hpp)
+    FlowReference& flow = *flow_given;
     const std::size_t grains = g.size();
     if (built.size() * simd8::kLanes < grains)
       throw std::logic_error("GrainRecords::release_next: the store's build positions are released, not here");

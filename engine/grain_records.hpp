@@ -81,12 +81,6 @@ struct GrainRecords {
   // giving them back, and they stay released until the build (48 B per
   // grain fewer at its peak).
   void write_back_for_build(GrainStore& g);
-  // Frees the next records and the build reference (an evaluation that
-  // is not fused needs neither), which first gives the store its build
-  // positions and the flow its per-grain values back where the fused step
-  // released them; the records are then no longer current, so valid
-  // records always have both.
-  void release_next(GrainStore& g, FlowReference& flow);
   // Group G's build reference from the store's build positions and the
   // flow's per-grain values (built sized to the groups first); lanes past
   // the last grain get 0. release_next() undoes it.
@@ -98,9 +92,14 @@ struct GrainRecords {
   std::size_t bytes() const;
 
  private:
-  // x, v, w from the records into the store, each record array freed once
-  // it is out; the store is then up to date.
-  void unpack_kinematics(GrainStore& g);
+  // write_back (flow given) and write_back_for_build (flow null).
+  void write_back(GrainStore& g, FlowReference* flow);
+  // Frees the next records and the build reference (an evaluation that
+  // is not fused needs neither), which first gives the store its build
+  // positions and the flow its per-grain values back where the fused step
+  // released them (unless flow is null: a build sets them anew); the
+  // records are then no longer current, so valid records always have both.
+  void release_next(GrainStore& g, FlowReference* flow);
 };
 
 }  // namespace plugflow
