@@ -8,6 +8,7 @@
 
 #include "engine/integrator.hpp"
 #include "engine/simulation.hpp"
+#include "engine/stability.hpp"
 
 namespace plugflow {
 
@@ -69,6 +70,7 @@ GrainStore build_rough_base(const Box& box, const ContactParams& params, const B
   Simulation sim;
   sim.box = box;
   sim.params = params;
+  sim.settings.named_stability_limit = collision_estimates(params, 1.0, recipe.dt).stability_limit;
   sim.params.mu = 0.0;
   sim.params.cohesion_A = 0.0;
   sim.params.gamma_t = 0.0;
@@ -82,7 +84,18 @@ GrainStore build_rough_base(const Box& box, const ContactParams& params, const B
   const auto count = static_cast<std::int64_t>(std::ceil(layers * box.lx * box.ly * 0.6 / (std::numbers::pi / 6.0)));
   fill_lattice(sim.grains, box, count, 1.15, 1.2, rng, floor_count + 1, false, 0.5);
 
-  sim.setup();
+  // A numerical failure says where it happened: the steps it names are
+  // the base's own, before the scene's run begins.
+  auto settling = [](auto&& work) {
+    try {
+      work();
+    } catch (const NumericalFailure& e) {
+      throw NumericalFailure(e.step, std::string("while the rough base settled (a packing of its own, frictionless "
+                                                 "and without cohesion, at the scene's dt; its own steps): ") +
+                                         e.what());
+    }
+  };
+  settling([&] { sim.setup(); });
   const auto max_steps = static_cast<std::int64_t>(recipe.max_settle_time / recipe.dt);
   // Frictionless packings ring for a long time; after the first collapse the
   // velocities are quenched every 0.5 tau (the packing falls a little,
@@ -106,7 +119,7 @@ GrainStore build_rough_base(const Box& box, const ContactParams& params, const B
   };
   double ke_per_grain = INFINITY;
   while (sim.step < max_steps) {
-    sim.advance();
+    settling([&] { sim.advance(); });
     if (sim.step % check_every != 0) continue;
     ke_per_grain = slab_kinetic_energy_per_grain();
     if (progress && sim.step % (2 * check_every) == 0) {

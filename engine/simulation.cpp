@@ -162,6 +162,11 @@ void Simulation::account(const EnergyTally& tally) {
   last_tally = tally;
 }
 
+double Simulation::named_stability_limit() const {
+  return settings.named_stability_limit > 0.0 ? settings.named_stability_limit
+                                              : collision_estimates(params, 1.0, settings.dt).stability_limit;
+}
+
 void Simulation::check_health(const EnergyTally& tally) const {
   const double min_diameter = grains.size() > 0 ? 2.0 * list.min_radius() : 1.0;
   // The works are non-finite whenever a force or torque is (each part's is
@@ -170,7 +175,7 @@ void Simulation::check_health(const EnergyTally& tally) const {
   const bool finite = std::isfinite(tally.work_total()) && std::isfinite(tally.telescoping);
   if (finite && tally.max_overlap <= settings.runaway_overlap * min_diameter) return;  // every step: keep it cheap
   std::ostringstream why;
-  const double limit = collision_estimates(params, 1.0, settings.dt).stability_limit;
+  const double limit = named_stability_limit();
   if (!finite) {
     why << "non-finite forces or velocities (NaN or infinity) at step " << step << " (t = " << time()
         << " tau, dt = " << settings.dt << "; stability limit " << limit << " as `plugflow check` predicts)"
@@ -200,7 +205,7 @@ void Simulation::check_energy(const Observables& row) {
   const double scale = std::max({row.work_gravity - ref.work_gravity, dissipated, kinetic,
                                  1e-3 * static_cast<double>(grains.mobile_count())});
   if (!(created > kEnergyJumpFraction * scale)) return;
-  const double limit = collision_estimates(params, 1.0, settings.dt).stability_limit;
+  const double limit = named_stability_limit();
   std::ostringstream why;
   why << "energy jump: the contact springs created " << created << " m g d between step " << ref.step
       << " and step " << row.step << " (t = " << row.time << " tau), " << created / scale

@@ -41,6 +41,11 @@ struct SimulationSettings {
   // of its build, not relative to the box (FlowReference); false: the
   // plain criterion, every grain within skin / 2 of its build position.
   bool list_follows_flow = true;
+  // The stability limit a numerical failure names: the one `plugflow
+  // check` predicts for the scene's contact law; 0: that of this
+  // simulation's own params. The rough base settles under a law of its own
+  // (frictionless, without cohesion) and names the scene's.
+  double named_stability_limit = 0.0;
 };
 
 // Cumulative energy budget (SPEC 3): KE - KE0 = W - pending + T - T0 to round-off.
@@ -133,6 +138,8 @@ class Simulation {
   // mobile grain. Stable steps stay below 1e-3 of it (bench/work_precision.sh).
   void check_energy(const Observables& row);
   static constexpr double kEnergyJumpFraction = 0.25;
+  // The limit those failures name (SimulationSettings::named_stability_limit).
+  double named_stability_limit() const;
 
  private:
   void rebuild();

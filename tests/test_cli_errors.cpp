@@ -113,6 +113,33 @@ TEST_CASE("cli: a run that blows up stops with status 3 and says when and why") 
   CHECK(r.output.find("dt = 0.0045") != std::string::npos);
 }
 
+TEST_CASE("cli: a blow-up while the rough base settles says so, and names the limit `plugflow check` predicts") {
+  // A generated cohesive chute at 5.7 x its stability limit: the rough
+  // base, which settles first under a law of its own (frictionless, no
+  // cohesion, so a limit 4% higher), runs away within a few dozen steps.
+  // The message must name that phase and the scene's limit, the one check
+  // prints (check rounds it to 4 digits, the message to 6: compared to
+  // 1e-3).
+  ScratchDir dir;
+  const std::string scene =
+      dir.file("base_blowup.toml",
+               "[box]\nlx = 4.0\nly = 4.0\n[pile]\ncount = 40\n[cohesion]\nA = 0.8\nell = 0.01\n[run]\nsteps = 100\n"
+               "dt = 0.005\n");
+  auto number_after = [](const std::string& text, const std::string& key) {
+    const std::size_t at = text.find(key);
+    REQUIRE_MESSAGE(at != std::string::npos, text);
+    return std::stod(text.substr(at + key.size()));
+  };
+  const CommandResult check = run_plugflow("check " + scene + " --force");
+  REQUIRE_MESSAGE(check.status == 0, check.output);
+  const double predicted = number_after(check.output, "stability limit ");
+  const CommandResult r = run_plugflow("run " + scene + " -o " + (dir.path / "out").string() + " --force");
+  CHECK(r.status == 3);
+  CHECK_MESSAGE(r.output.find("while the rough base settled") != std::string::npos, r.output);
+  CHECK(r.output.find("dt = 0.005") != std::string::npos);
+  CHECK(number_after(r.output, "stability limit ") == doctest::Approx(predicted).epsilon(1e-3));
+}
+
 TEST_CASE("cli: a non-empty output directory is not overwritten unless asked") {
   ScratchDir dir;
   const std::string scene = dir.file(
