@@ -13,6 +13,7 @@
 #include "cli/scene_checks.hpp"
 #include "cli/signals.hpp"
 #include "cli/steady_watch.hpp"
+#include "engine/force_loop.hpp"
 #include "engine/memory_census.hpp"
 #include "engine/scene_setup.hpp"
 #include "io/build_info.hpp"
@@ -100,6 +101,7 @@ int drive(Simulation& sim, const Scene& scene, const std::string& scene_toml, co
        << obs.budget_residual << " (work done by gravity " << obs.work_gravity << "); " << seconds
        << " s with the step-0 output and the end-of-run checkpoint";
   const std::string memory = "memory: " + memory_census(sim).line(sim.grains.size());
+  if (block_times_on()) log << block_times_table();  // bench/block_times.sh
   std::cerr << done.str() << "\n" << memory << "\n";
   log << done.str() << "\n" << memory << "\n" << std::flush;
   return 0;

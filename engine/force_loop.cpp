@@ -11,9 +11,12 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <memory>
 #include <stdexcept>
+#include <string>
 #include <type_traits>
 #include <utility>
 
@@ -58,6 +61,7 @@ struct ForceScratch {
   std::unique_ptr<DoneMark[]> done;
   std::size_t done_blocks = 0;
   std::uint64_t calls = 0;
+  BlockTimes times;  // with block_times_on()
 };
 
 // One per calling thread (the OpenMP team works inside one call).
@@ -231,6 +235,8 @@ class Kernel {
     // the team be another size).
     const int expected_team = n > parallel_threshold() ? omp_get_max_threads() : 1;
     prepare_team(expected_team, blocks, deepest, in_place);
+    const bool timing = block_times_on();
+    if (timing) count_block_times(blocks);
 #pragma omp parallel if (n > parallel_threshold())
     {
       if (omp_get_num_threads() != expected_team) {
@@ -276,7 +282,8 @@ class Kernel {
       }
       const int me = omp_get_thread_num();
       ContactRow* rows = scratch_.rows[me].data();
-      auto run_block = [&](std::size_t b, const RecordsOut& out) {
+      auto run_block = [&](std::size_t b, const RecordsOut& out, bool steal) {
+        const double began = timing ? omp_get_wtime() : 0.0;
         LaneTally t;
         std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
         std::size_t G0 = b * kBlockGroups, G1 = std::min(groups, (b + 1) * kBlockGroups);
@@ -288,6 +295,12 @@ class Kernel {
         }
         for (std::size_t G = G0; G < G1; ++G) group(G, t, ended, rows, out);
         scratch_.partial[b] = t.sum();
+        if (timing) {  // (each block is run by one thread per call)
+          BlockTimes& times = scratch_.times;
+          times.seconds[b] += omp_get_wtime() - began;
+          times.thread[b] = me;
+          times.stolen[b] += steal ? 1 : 0;
+        }
       };
       // In place (the fused step on a large store, records_in_place_from),
       // a block's next records wait in `next` until nothing reads its
@@ -316,7 +329,7 @@ class Kernel {
           const auto [readers_first, readers_last] = block_readers(b, groups);
           out = in_slot(next->in_order(b, sweep, readers_first, readers_last), b, *next);
         }
-        run_block(b, out);  // (one call: GCC then keeps the kernel inlined in one copy of run_block)
+        run_block(b, out, false);  // (one call: GCC then keeps the kernel inlined in one copy of run_block)
         if (in_place) {
           done[b].mark.store(call, std::memory_order_release);
           next->done_in_order(sweep, b, put);
@@ -339,7 +352,7 @@ class Kernel {
             const auto [readers_first, readers_last] = block_readers(b, groups);
             out = in_slot(next->held(b, readers_first, readers_last), b, *next);
           }
-          run_block(b, out);
+          run_block(b, out, true);
           if (in_place) done[b].mark.store(call, std::memory_order_release);
         }
       }
@@ -381,6 +394,18 @@ class Kernel {
   }
 
  private:
+  // One more evaluation in the block times (block_times_on()), which start
+  // again from zero when the block count changes.
+  void count_block_times(std::size_t blocks) {
+    BlockTimes& times = scratch_.times;
+    if (times.seconds.size() != blocks) {
+      times.calls = 0;
+      times.seconds.assign(blocks, 0.0);
+      times.thread.assign(blocks, 0);
+      times.stolen.assign(blocks, 0);
+    }
+    ++times.calls;
+  }
   // The threads' shares of the blocks and their buffers, for a team of
   // `team` threads.
   void prepare_team(int team, std::size_t blocks, std::size_t deepest, bool in_place) {
@@ -1086,6 +1111,27 @@ void release_force_buffers() {
   std::vector<std::vector<ContactRow>>().swap(s.rows);  // (sized to the deepest group of the list they served)
   std::vector<NextRecords>().swap(s.next);
   huge_pages::return_memory();  // else the freed buffers stay resident in huge pages partly in use
+}
+
+bool block_times_on() {
+  static const bool on = std::getenv("PLUGFLOW_BLOCK_TIMES") != nullptr;
+  return on;
+}
+
+const BlockTimes& block_times() { return force_scratch().times; }
+
+std::string block_times_table() {
+  const BlockTimes& t = block_times();
+  std::string out = "# block times: " + std::to_string(t.calls) + " evaluations of " + std::to_string(t.seconds.size()) +
+                    " blocks of " + std::to_string(kBlockGroups * kGroupSize) + " grains\n# block  us_per_call  thread  stolen_%\n";
+  char line[96];
+  for (std::size_t b = 0; b < t.seconds.size(); ++b) {
+    const double calls = t.calls > 0 ? static_cast<double>(t.calls) : 1.0;
+    std::snprintf(line, sizeof line, "%zu %.3f %d %.1f\n", b, 1e6 * t.seconds[b] / calls, t.thread[b],
+                  100.0 * t.stolen[b] / calls);
+    out += line;
+  }
+  return out;
 }
 
 std::size_t force_buffer_bytes() {
