@@ -39,9 +39,14 @@ angle=${ANGLE:-${SCENE_ANGLE:-24}}
 plugflow_scene start.data "$steps" "$steps" "$angle" > "$work/scene.toml"
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 for threads in 1 2; do
-  (cd "$work" && PLUGFLOW_BLOCK_TIMES=1 "$plugflow" run scene.toml -o "run_$threads" --overwrite --threads "$threads" \
-    > /dev/null 2>&1)
-  grep -q '^# block times' "$work/run_$threads/log.txt"
+  if ! (cd "$work" && PLUGFLOW_BLOCK_TIMES=1 "$plugflow" run scene.toml -o "run_$threads" --overwrite \
+    --threads "$threads" > "$work/out_$threads" 2>&1); then
+    echo "block_times.sh: the run on $threads thread(s) failed:" >&2
+    tail -5 "$work/out_$threads" >&2
+    exit 1
+  fi
+  grep -q '^# block times' "$work/run_$threads/log.txt" ||
+    { echo "block_times.sh: $plugflow wrote no block times (a build before PLUGFLOW_BLOCK_TIMES?)" >&2; exit 1; }
   sed -n '/^# block times/,$p' "$work/run_$threads/log.txt" | grep -E '^[0-9]' > "$work/blocks_$threads"
   grep '^done:' "$work/run_$threads/log.txt" | sed "s/^/# $threads thread(s): /" >> "$work/done"
 done
