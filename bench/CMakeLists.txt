@@ -35,7 +35,7 @@ if(ab_dir)
   endif()
   set(PLUGFLOW_AB_FLAGS "" CACHE STRING "extra compile options for kernel_ab's B kernel (a ;-list)")
   set_source_files_properties(${ab_kernel} PROPERTIES
-    COMPILE_DEFINITIONS "compute_forces=compute_forces_b;release_force_buffers=release_force_buffers_b;force_buffer_bytes=force_buffer_bytes_b;records_in_place_from=records_in_place_from_b;set_records_in_place_from=set_records_in_place_from_b;block_times_on=block_times_on_b;block_times=block_times_b;block_times_table=block_times_table_b;simd8=simd8_b"
+    COMPILE_DEFINITIONS "compute_forces=compute_forces_b;release_force_buffers=release_force_buffers_b;force_buffer_bytes=force_buffer_bytes_b;records_in_place_from=records_in_place_from_b;set_records_in_place_from=set_records_in_place_from_b;block_times_on=block_times_on_b;block_times_table=block_times_table_b;simd8=simd8_b"
     COMPILE_OPTIONS "${kernel_options};${PLUGFLOW_AB_FLAGS}")
   # B's kernel against B's own headers: only if the types both kernels share
   # (GrainStore, NeighbourList, ForceRequest, EnergyTally) and their inline

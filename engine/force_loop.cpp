@@ -41,6 +41,14 @@ struct ContactRow {
   bool holds;                                // pass 2: some lane touches (the row keeps a history block)
 };
 
+// The block times of a thread's evaluations (block_times_on()).
+struct BlockTimes {
+  std::size_t calls = 0;              // evaluations summed (since the block count last changed)
+  std::vector<double> seconds;        // per block, summed
+  std::vector<int> thread;            // per block: the thread of the last evaluation
+  std::vector<std::uint32_t> stolen;  // per block: evaluations that ran it as a steal
+};
+
 // Per-call buffers kept between calls, so that a step allocates nothing.
 struct ForceScratch {
   std::vector<std::vector<ContactRow>> rows;  // per team thread: a group's rows for the full path
@@ -1118,10 +1126,8 @@ bool block_times_on() {
   return on;
 }
 
-const BlockTimes& block_times() { return force_scratch().times; }
-
 std::string block_times_table() {
-  const BlockTimes& t = block_times();
+  const BlockTimes& t = force_scratch().times;
   std::string out = "# block times: " + std::to_string(t.calls) + " evaluations of " + std::to_string(t.seconds.size()) +
                     " blocks of " + std::to_string(kBlockGroups * kGroupSize) + " grains\n# block  us_per_call  thread  stolen_%\n";
   char line[96];

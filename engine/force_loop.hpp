@@ -102,16 +102,10 @@ std::size_t force_buffer_bytes();
 // thread adds every block's wall time (kBlockGroups groups of 8 grains, in
 // store order) and notes the thread that ran it and whether it ran it as a
 // steal (a block of another thread's share). Off, a branch per block.
-struct BlockTimes {
-  std::size_t calls = 0;        // evaluations summed (since the block count last changed)
-  std::vector<double> seconds;  // per block, summed
-  std::vector<int> thread;      // per block: the thread of the last evaluation
-  std::vector<std::uint32_t> stolen;  // per block: evaluations that ran it as a steal
-};
 bool block_times_on();
-const BlockTimes& block_times();
-// The table bench/block_times.sh reads: a line per block (us per
-// evaluation, thread, steals in %) under a header line.
+// The calling thread's block times as the table bench/block_times.sh
+// reads: a line per block (us per evaluation, thread, steals in %) under
+// a header line.
 std::string block_times_table();
 
 }  // namespace plugflow
