@@ -272,11 +272,26 @@ void NeighbourList::search(const GrainStore& grains, const Box& box, const CellG
             const V range = listed_reach + rj, interact = reach_i + rj;
             unsigned near = simd8::bits(rsq < range * range) & valid;
             const unsigned interacts = simd8::bits(rsq < interact * interact);
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+            // The near ones but grain i itself, in lane order (as keep()
+            // takes them one by one below), packed into `seen` by one
+            // compress: no branch per partner.
+            if (near_ones + simd8::kLanes > seen.size()) seen.resize(2 * seen.size());
+            const __mmask8 lanes = static_cast<__mmask8>(near);
+            const __m256i js = _mm256_maskz_loadu_epi32(lanes, grid.grain_of_slot.data() + s);
+            const unsigned kept =
+                lanes & ~_mm256_mask_cmpeq_epi32_mask(lanes, js, _mm256_set1_epi32(static_cast<int>(i)));
+            _mm256_storeu_si256(reinterpret_cast<__m256i*>(seen.data() + near_ones),
+                                _mm256_maskz_compress_epi32(static_cast<__mmask8>(kept), js));
+            near_ones += static_cast<std::uint32_t>(__builtin_popcount(kept));
+            interacting += static_cast<std::uint32_t>(__builtin_popcount(kept & interacts));
+#else
             while (near != 0) {  // one or two of eight
               const int l = __builtin_ctz(near);
               near &= near - 1;
               keep(grid.grain_of_slot[s + l], (interacts >> l) & 1u);
             }
+#endif
           }
         });
         partners.insert(partners.end(), seen.begin(), seen.begin() + near_ones);
