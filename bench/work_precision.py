@@ -103,7 +103,15 @@ def main():
     a = ap.parse_args()
     work = a.work or tempfile.mkdtemp()
     build = os.path.abspath(a.build)
-    dts = [float(x) for x in a.dts.split(",")]
+    try:
+        dts = [float(x) for x in a.dts.split(",")]
+    except ValueError:
+        print(f"work_precision.py: DTS {a.dts!r}: wanted time steps separated by commas, e.g. 5e-5,1e-4,2e-4",
+              file=sys.stderr)
+        sys.exit(2)
+    if not dts or any(not (dt > 0.0) for dt in dts) or not (a.time > 0.0):
+        print(f"work_precision.py: DTS {a.dts!r}, TIME_TAU {a.time}: wanted positive numbers", file=sys.stderr)
+        sys.exit(2)
     dense = os.path.join(ROOT, "tests/data/restart/dense_pile.lmp")
     # The limit `plugflow check` prints for this scene, appended to the list.
     probe = os.path.join(work, "probe")
