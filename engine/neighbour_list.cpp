@@ -104,16 +104,20 @@ void CellGrid::build(const GrainStore& grains, const Box& box, double min_cell_s
 
   const std::size_t cells = static_cast<std::size_t>(nx) * ny * nz;
   cell_start.assign(cells + 1, 0);
+  // The cells in parallel (three divisions a grain), the counting sort in
+  // store order on one thread (the order within a cell is the grains'),
+  // the slot copies in parallel again.
   std::vector<std::uint32_t> cell_of_grain(n);
-  for (std::size_t i = 0; i < n; ++i) {
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+  for (std::size_t i = 0; i < n; ++i)
     cell_of_grain[i] = static_cast<std::uint32_t>(cell_of(grains.x[i], grains.y[i], grains.z[i]));
-    ++cell_start[cell_of_grain[i] + 1];
-  }
+  for (std::size_t i = 0; i < n; ++i) ++cell_start[cell_of_grain[i] + 1];
   std::partial_sum(cell_start.begin(), cell_start.end(), cell_start.begin());
   grain_of_slot.resize(n);
   std::vector<std::uint32_t> fill(cell_start.begin(), cell_start.end() - 1);
   for (std::size_t i = 0; i < n; ++i) grain_of_slot[fill[cell_of_grain[i]]++] = static_cast<std::uint32_t>(i);
   for (AlignedVector<double>* v : {&slot_x, &slot_y, &slot_z, &slot_r}) v->assign(n + simd8::kLanes, 0.0);
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t s = 0; s < n; ++s) {
     const std::uint32_t i = grain_of_slot[s];
     slot_x[s] = grains.x[i];

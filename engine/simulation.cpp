@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "engine/integrator.hpp"
+#include "engine/parallel.hpp"
 #include "engine/stability.hpp"
 
 namespace plugflow {
@@ -37,7 +38,9 @@ void Simulation::rebuild() {
   const FlowReference previous_flow = list.flow.take_profile();  // A is fitted from it after the build
   {
     const ContactTable history = list.extract_history(grains);
-    for (std::size_t i = 0; i < grains.size(); ++i) {
+    const std::size_t n = grains.size();
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+    for (std::size_t i = 0; i < n; ++i) {
       grains.image_x[i] += Box::wrap(grains.x[i], box.lx);
       grains.image_y[i] += Box::wrap(grains.y[i], box.ly);
     }
