@@ -1,6 +1,8 @@
 // The machine's peaks that bound the force kernel (bench/README.md, "How far
 // from the hardware"): the clock, AVX-512 FMA throughput, vector gathers from
-// an L1- and an L2-sized array, and the latency of a vector sqrt / div.
+// an L1- and an L2-sized array, the latency of a vector sqrt / div, and the
+// memory bandwidth of a triad on 1 and 2 threads, from a 12 MiB (L3) and a
+// 256 MiB (memory) working set.
 //
 //   build/bench/machine_peak
 //
@@ -13,6 +15,8 @@ int main() {
 }
 #else
 #include <immintrin.h>
+#include <omp.h>
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdint>
@@ -68,6 +72,25 @@ int main() {
     for(long i=0;i<n;i++){ x0=_mm512_sqrt_pd(_mm512_mul_pd(x0,one)); x1=_mm512_sqrt_pd(_mm512_mul_pd(x1,one)); x2=_mm512_div_pd(one,x2); x3=_mm512_div_pd(one,x3);}
     double t=now()-t0;
     printf("sqrt, div zmm latency (dependent chains): %.2f ns per iteration of x = sqrt(x * c) (%g)\n", t/n*1e9, _mm512_reduce_add_pd(_mm512_add_pd(_mm512_add_pd(x0,x1),_mm512_add_pd(x2,x3))));
+  }
+  // 4. Memory bandwidth: a = b + s c over three arrays (24 B a double moved:
+  // two read, one written, counted without the written line's read for
+  // ownership), best of 5 sweeps, each thread on its own part (first touch).
+  for (const std::size_t mib : {12, 256}) {
+    const std::size_t n = mib * (std::size_t{1} << 20) / 24;
+    std::vector<double> a(n), b(n), c(n);
+    for (const int threads : {1, 2}) {
+#pragma omp parallel for num_threads(threads) schedule(static)
+      for (std::size_t i = 0; i < n; ++i) { a[i] = 0.0; b[i] = 1.0; c[i] = 2.0; }
+      double best = 1e30;
+      for (int rep = 0; rep < 5; ++rep) {
+        const double t0 = now();
+#pragma omp parallel for num_threads(threads) schedule(static)
+        for (std::size_t i = 0; i < n; ++i) a[i] = b[i] + 0.5 * c[i];
+        best = std::min(best, now() - t0);
+      }
+      printf("triad %zu MiB, %d thread(s): %.1f GB/s (%g)\n", mib, threads, 24.0 * n / best / 1e9, a[n / 2]);
+    }
   }
 }
 #endif
