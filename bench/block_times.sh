@@ -24,16 +24,7 @@ state=${1:?usage: block_times.sh STATE.data|RUN_DIR [STEPS]}
 steps=${2:-5000}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-if [[ -d $state ]]; then
-  [[ -f $state/scene.toml ]] || { echo "block_times.sh: $state: no scene.toml (wanted a plugflow run directory)" >&2; exit 2; }
-  law_of_scene "$state/scene.toml"
-  "$plugflow" export-lammps "$state" -o "$work/start.data" > /dev/null
-  name=$(basename "$(cd "$state" && pwd)")
-else
-  [[ -f $state ]] || { echo "block_times.sh: $state: no such file" >&2; exit 2; }
-  cp "$state" "$work/start.data"
-  name=$(basename "$state" .data)
-fi
+load_state block_times.sh "$state" "$work" > /dev/null
 law_defaults
 angle=${ANGLE:-${SCENE_ANGLE:-24}}
 plugflow_scene start.data "$steps" "$steps" "$angle" > "$work/scene.toml"

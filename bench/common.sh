@@ -81,6 +81,26 @@ PY
   return 0
 }
 
+# load_state SCRIPT STATE WORK: the state a bench runs from, as
+# WORK/start.data: a LAMMPS data file as it is, or a plugflow run
+# directory's newest checkpoint (`$plugflow export-lammps`) with its
+# scene's law and tilt (law_of_scene). Sets `name`: the file's name without
+# .data, or the directory's. Exits with status 2, naming SCRIPT, if STATE
+# is neither.
+load_state() {
+  local script=$1 state=$2 work=$3
+  if [[ -d $state ]]; then
+    [[ -f $state/scene.toml ]] || { echo "$script: $state: no scene.toml (wanted a plugflow run directory)" >&2; exit 2; }
+    law_of_scene "$state/scene.toml"
+    "$plugflow" export-lammps "$state" -o "$work/start.data"
+    name=$(basename "$(cd "$state" && pwd)")
+  else
+    [[ -f $state ]] || { echo "$script: $state: no such file" >&2; exit 2; }
+    cp "$state" "$work/start.data"
+    name=$(basename "$state" .data)
+  fi
+}
+
 # plugflow_scene DATA STEPS THERMO [ANGLE]: a plugflow scene that runs the
 # state in DATA (type 2 frozen) for STEPS steps with nothing written but the
 # log and an observables row every THERMO steps.

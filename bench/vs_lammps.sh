@@ -48,15 +48,7 @@ pairs=${3:-3}
 thermo=${THERMO:-$(( steps / 10 > 0 ? steps / 10 : 1 ))}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-if [[ -d $state ]]; then
-  [[ -f $state/scene.toml ]] || { echo "vs_lammps.sh: $state: no scene.toml (wanted a plugflow run directory)" >&2; exit 2; }
-  law_of_scene "$state/scene.toml"
-  "$plugflow" export-lammps "$state" -o "$work/start.data"
-  name=$(basename "$(cd "$state" && pwd)")
-else
-  cp "$state" "$work/start.data"
-  name=$(basename "$state" .data)
-fi
+load_state vs_lammps.sh "$state" "$work"
 law_defaults
 angle=${ANGLE:-${SCENE_ANGLE:-24}}
 [[ "$(calc "$GAMMA_T != 0")" == 1 ]] && name+="_gamma_t${GAMMA_T}"
