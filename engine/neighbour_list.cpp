@@ -9,6 +9,7 @@
 #include <numeric>
 #include <stdexcept>
 #include <type_traits>
+#include <utility>
 
 namespace plugflow {
 using V = simd8::V;
@@ -225,12 +226,17 @@ void NeighbourList::search(const GrainStore& grains, const Box& box, const CellG
   found.first.assign(n, 0);
   found.partners.clear();
   // Each thread's partners in one array in the arena (not malloc's heap,
-  // whose freed pages would stay resident beside the history that follows).
+  // whose freed pages would stay resident beside the history that follows),
+  // grown in a vector of the thread's own and moved into `found` at the
+  // end: the threads' vectors side by side in found.partners share a cache
+  // line, and an insert per grain into them had the two cores pass it to
+  // and fro (two threads searched no faster than one; bench/README.md,
+  // session 25).
 #pragma omp parallel if (n > parallel_threshold())
   {
 #pragma omp single
     found.partners.resize(omp_get_num_threads());
-    AlignedVector<std::uint32_t>& partners = found.partners[omp_get_thread_num()];
+    AlignedVector<std::uint32_t> partners;
     partners.reserve(expected * 5 / 4 / found.partners.size() + 64);
     std::vector<std::uint32_t> seen(256);  // a grain's candidates, the near ones first
 #pragma omp for schedule(dynamic, 1)
@@ -303,6 +309,7 @@ void NeighbourList::search(const GrainStore& grains, const Box& box, const CellG
         if (in_reach) (*in_reach)[i] = interacting;
       }
     }
+    found.partners[omp_get_thread_num()] = std::move(partners);
   }
 }
 
