@@ -63,7 +63,7 @@ void HistoryPool::release() {
   fresh_ = kFirstFresh;
   top_ = 0;
   std::vector<std::uint32_t>().swap(free_);
-  std::vector<std::vector<std::uint32_t>>().swap(given_);
+  std::vector<Given>().swap(given_);
   std::vector<Run>().swap(runs_);
   std::vector<std::uint32_t>().swap(owner_);
   free_high_ = 0;

@@ -102,10 +102,15 @@ class HistoryPool {
   struct alignas(64) Run {  // a thread's run of fresh blocks, a cache line of its own
     std::uint32_t next = 0, end = 0;
   };
-  std::atomic<std::uint32_t> fresh_{kFirstFresh};
-  std::atomic<std::int64_t> top_{0};  // free_[0 .. top_) can be taken
+  // The counters the threads take from, each on a cache line of its own
+  // (apart from blocks_, which every history access reads), and the
+  // threads' lists of given blocks likewise (their ends move with each
+  // give: side by side, two threads' gives passed one line to and fro).
+  alignas(64) std::atomic<std::uint32_t> fresh_{kFirstFresh};
+  alignas(64) std::atomic<std::int64_t> top_{0};  // free_[0 .. top_) can be taken
   std::vector<std::uint32_t> free_;   // reserved to capacity_: push and pop never allocate
-  std::vector<std::vector<std::uint32_t>> given_;  // per thread, reserved likewise
+  struct alignas(64) Given : std::vector<std::uint32_t> {};
+  std::vector<Given> given_;          // per thread, reserved likewise
   std::vector<Run> runs_;             // per thread
   std::size_t free_high_ = 0;         // the most entries free_ and given_ ever held (for bytes())
   std::vector<std::uint32_t> owner_;  // compact(): the row of each block (reserved to capacity_)

@@ -52,7 +52,7 @@ struct Sweep {
   bool read_from_before(std::size_t readers_first) const { return readers_first < first; }
 };
 
-class NextRecords {
+class alignas(64) NextRecords {  // per thread, side by side in a vector: a line of its own
  public:
   static constexpr std::size_t kNone = ~std::size_t{0};
 
