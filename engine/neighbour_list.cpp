@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <numeric>
 #include <stdexcept>
 #include <type_traits>
@@ -81,6 +82,52 @@ void for_each_range_near(const CellGrid& grid, double x, double y, double z, F&&
     }
   }
 }
+// Puts up to kMost (squared distance, index) pairs in order of distance
+// by rank, without a branch per comparison: each pair's place is the
+// number of distances below its own, counted 8 at a time. A grain lists
+// 10 to 20 partners, and a sort of so few spent its time on mispredicted
+// branches (the fill's partners took 2.5 ms a build on 20000 grains;
+// bench/README.md, session 25). sort() returns false, having moved
+// nothing, where it cannot say: two pairs at exactly one distance (their
+// order is by id; the caller sorts), or more than kMost pairs, or no
+// AVX-512.
+class NearestFirst {
+ public:
+  static constexpr std::size_t kMost = 32;
+  bool sort(std::pair<double, std::uint32_t>* pairs, std::size_t n) {
+#if defined(__AVX512F__)
+    if (n > kMost) return false;
+    const std::size_t vectors = (n + simd8::kLanes - 1) / simd8::kLanes;
+    for (std::size_t k = 0; k < vectors * simd8::kLanes; ++k) key_[k] = k < n ? pairs[k].first : kFar;
+    __m512d keys[kMost / simd8::kLanes];
+    for (std::size_t v = 0; v < vectors; ++v) keys[v] = _mm512_load_pd(key_ + v * simd8::kLanes);
+    for (std::size_t k = 0; k < n; ++k) {
+      const __m512d mine = _mm512_set1_pd(key_[k]);
+      unsigned below = 0, level = 0;
+      for (std::size_t v = 0; v < vectors; ++v) {
+        below += static_cast<unsigned>(__builtin_popcount(_mm512_cmp_pd_mask(keys[v], mine, _CMP_LT_OQ)));
+        level += static_cast<unsigned>(__builtin_popcount(_mm512_cmp_pd_mask(keys[v], mine, _CMP_EQ_OQ)));
+      }
+      if (level != 1) return false;
+      rank_[k] = static_cast<std::uint8_t>(below);
+    }
+    for (std::size_t k = 0; k < n; ++k) sorted_[rank_[k]] = pairs[k];
+    std::copy(sorted_, sorted_ + n, pairs);
+    return true;
+#else
+    (void)pairs;
+    (void)n;
+    return false;
+#endif
+  }
+
+ private:
+  static constexpr double kFar = std::numeric_limits<double>::infinity();  // padding: below nothing
+  alignas(64) double key_[kMost];
+  std::uint8_t rank_[kMost];
+  std::pair<double, std::uint32_t> sorted_[kMost];
+};
+
 }  // namespace
 
 void CellGrid::build(const GrainStore& grains, const Box& box, double min_cell_size) {
@@ -321,7 +368,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
 
   // Grain i's partners from the search, nearest first (ties by id).
   using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
-  auto candidates = [&](std::size_t i, std::vector<Candidate>& out) {
+  auto candidates = [&](std::size_t i, std::vector<Candidate>& out, NearestFirst& order) {
     const std::size_t at_search = old_of.empty() ? i : old_of[i], listed = count[i];
     const std::uint32_t* partner = found.of(at_search);
     if (out.size() < listed) out.resize(listed);
@@ -331,9 +378,10 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
                                  box.ly),
                 j};
     }
-    std::sort(out.begin(), out.begin() + listed, [&](const Candidate& a, const Candidate& b) {
-      return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
-    });
+    if (!order.sort(out.data(), listed))  // two at one distance (a lattice), or many partners
+      std::sort(out.begin(), out.begin() + listed, [&](const Candidate& a, const Candidate& b) {
+        return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
+      });
     return listed;
   };
 
@@ -363,11 +411,12 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
 #pragma omp parallel if (n > parallel_threshold())
   {
     std::vector<Candidate> nearest;
+    NearestFirst order;
 #pragma omp for schedule(dynamic, 32)
     for (std::size_t G = 0; G < group_count; ++G) {
       for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
         if (grains.frozen[i]) continue;
-        const std::size_t listed = candidates(i, nearest);
+        const std::size_t listed = candidates(i, nearest, order);
         for (std::size_t k = 0; k < listed; ++k) {
           const std::size_t s = slot(i, k);
           const std::uint32_t j = nearest[k].second;
