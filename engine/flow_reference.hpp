@@ -46,7 +46,7 @@ struct FlowReference {
   double slope_a = 0.0, speed_a = 0.0;  // the same of A
   double pair_reach = 0.0;  // R + s: no listed pair was further apart at the build
   std::int64_t drifts = 0;  // steps taken since the build (t = drifts dt)
-  // The list is put nearest first again (NeighbourList::reorder) every
+  // The list is put smallest gap first again (NeighbourList::reorder) every
   // reorder_every drifts once the plain bound has failed the first time
   // (then reorder_every is that list age; 0 before).
   std::int64_t reorder_every = 0, next_reorder = 0;

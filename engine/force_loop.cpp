@@ -100,7 +100,7 @@ constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work 
 
 // The force kernel. Each group of 8 consecutive grains runs as one
 // simd8::V per quantity, one lane per grain; lane l walks the slots of its
-// grain, nearest first (NeighbourList), in three passes over the slot rows
+// grain, smallest gap first (NeighbourList), in three passes over the slot rows
 // (row k: the k-th slot of each of the 8 grains):
 //  1. every row: the geometry, from its own grain i to the partner j
 //     (the 8 partners' position records, GrainRecords::pos3). Rows where no lane touches,

@@ -53,6 +53,26 @@ inline double squared_distance(double xi, double yi, double zi, double xj, doubl
   return dx * dx + dy * dy + dz * dz;
 }
 
+// The order of a grain's partners in its list: the smallest gap first
+// (the distance beyond touching, r_ij - R_i - R_j), then the nearer, then
+// the smaller id. With one radius that is nearest first; with several it
+// still puts each grain's touching partners (and those in the cohesive
+// reach) in its first slots whatever their sizes, so that the kernel's
+// full path stops at the shallowest row it can (nearest first by centre
+// distance listed a small touching partner after a large one that does
+// not touch: bench/README.md, session 25).
+struct PartnerOrder {
+  double gap, rsq;
+  std::uint32_t j;
+  static PartnerOrder of(double rsq, double radius_sum, std::uint32_t j) { return {std::sqrt(rsq) - radius_sum, rsq, j}; }
+  // By gap, then distance, then the partners' ids (`id`: of a partner).
+  template <class Id>
+  static bool before(const PartnerOrder& a, const PartnerOrder& b, Id&& id) {
+    if (a.gap != b.gap) return a.gap < b.gap;
+    return a.rsq != b.rsq ? a.rsq < b.rsq : id(a.j) < id(b.j);
+  }
+};
+
 // Calls visit(s0, s1) for the slot ranges of the 27 cells around the cell
 // of (x, y, z) (periodic in x and y); with 3 or more cells across, the 3
 // cells of each x-row are one range.
@@ -82,23 +102,22 @@ void for_each_range_near(const CellGrid& grid, double x, double y, double z, F&&
     }
   }
 }
-// Puts up to kMost (squared distance, index) pairs in order of distance
-// by rank, without a branch per comparison: each pair's place is the
-// number of distances below its own, counted 8 at a time. A grain lists
-// 10 to 20 partners, and a sort of so few spent its time on mispredicted
-// branches (the fill's partners took 2.5 ms a build on 20000 grains;
-// bench/README.md, session 25). sort() returns false, having moved
-// nothing, where it cannot say: two pairs at exactly one distance (their
-// order is by id; the caller sorts), or more than kMost pairs, or no
-// AVX-512.
+// Puts up to kMost partners in order of gap by rank, without a branch
+// per comparison: each one's place is the number of gaps below its own,
+// counted 8 at a time. A grain lists 10 to 20 partners, and a sort of so
+// few spent its time on mispredicted branches (the fill's partners took
+// 2.5 ms a build on 20000 grains; bench/README.md, session 25). sort()
+// returns false, having moved nothing, where it cannot say: two partners
+// at exactly one gap (PartnerOrder::before decides; the caller sorts), or
+// more than kMost partners, or no AVX-512.
 class NearestFirst {
  public:
   static constexpr std::size_t kMost = 32;
-  bool sort(std::pair<double, std::uint32_t>* pairs, std::size_t n) {
+  bool sort(PartnerOrder* pairs, std::size_t n) {
 #if defined(__AVX512F__)
     if (n > kMost) return false;
     const std::size_t vectors = (n + simd8::kLanes - 1) / simd8::kLanes;
-    for (std::size_t k = 0; k < vectors * simd8::kLanes; ++k) key_[k] = k < n ? pairs[k].first : kFar;
+    for (std::size_t k = 0; k < vectors * simd8::kLanes; ++k) key_[k] = k < n ? pairs[k].gap : kFar;
     __m512d keys[kMost / simd8::kLanes];
     for (std::size_t v = 0; v < vectors; ++v) keys[v] = _mm512_load_pd(key_ + v * simd8::kLanes);
     for (std::size_t k = 0; k < n; ++k) {
@@ -125,7 +144,7 @@ class NearestFirst {
   static constexpr double kFar = std::numeric_limits<double>::infinity();  // padding: below nothing
   alignas(64) double key_[kMost];
   std::uint8_t rank_[kMost];
-  std::pair<double, std::uint32_t> sorted_[kMost];
+  PartnerOrder sorted_[kMost];
 };
 
 }  // namespace
@@ -366,21 +385,20 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   const std::size_t n = grains.size();
   const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
 
-  // Grain i's partners from the search, nearest first (ties by id).
-  using Candidate = std::pair<double, std::uint32_t>;  // squared distance, store index
-  auto candidates = [&](std::size_t i, std::vector<Candidate>& out, NearestFirst& order) {
+  // Grain i's partners from the search, smallest gap first (PartnerOrder).
+  auto candidates = [&](std::size_t i, std::vector<PartnerOrder>& out, NearestFirst& order) {
     const std::size_t at_search = old_of.empty() ? i : old_of[i], listed = count[i];
     const std::uint32_t* partner = found.of(at_search);
     if (out.size() < listed) out.resize(listed);
     for (std::size_t k = 0; k < listed; ++k) {
       const std::uint32_t j = new_of.empty() ? partner[k] : new_of[partner[k]];
-      out[k] = {squared_distance(grains.x[i], grains.y[i], grains.z[i], grains.x[j], grains.y[j], grains.z[j], box.lx,
-                                 box.ly),
-                j};
+      out[k] = PartnerOrder::of(
+          squared_distance(grains.x[i], grains.y[i], grains.z[i], grains.x[j], grains.y[j], grains.z[j], box.lx, box.ly),
+          grains.radius[i] + grains.radius[j], j);
     }
-    if (!order.sort(out.data(), listed))  // two at one distance (a lattice), or many partners
-      std::sort(out.begin(), out.begin() + listed, [&](const Candidate& a, const Candidate& b) {
-        return a.first != b.first ? a.first < b.first : grains.id[a.second] < grains.id[b.second];
+    if (!order.sort(out.data(), listed))  // two at one gap (a lattice), or many partners
+      std::sort(out.begin(), out.begin() + listed, [&](const PartnerOrder& a, const PartnerOrder& b) {
+        return PartnerOrder::before(a, b, [&](std::uint32_t j) { return grains.id[j]; });
       });
     return listed;
   };
@@ -402,7 +420,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   uniform_mass_ = n > 0 && *lightest == *heaviest ? *lightest : 0.0;
   const bool one_kind = this->one_kind();  // the kernel computes meff then
 
-  // First the partners, nearest first, and what follows from them alone...
+  // First the partners, smallest gap first, and what follows from them alone...
   neighbour.assign(slots, 0);
   if (one_kind) AlignedVector<double>().swap(meff);
   else meff.assign(slots, 0.0);
@@ -410,7 +428,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   forget_clearances();
 #pragma omp parallel if (n > parallel_threshold())
   {
-    std::vector<Candidate> nearest;
+    std::vector<PartnerOrder> nearest;
     NearestFirst order;
 #pragma omp for schedule(dynamic, 32)
     for (std::size_t G = 0; G < group_count; ++G) {
@@ -419,7 +437,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
         const std::size_t listed = candidates(i, nearest, order);
         for (std::size_t k = 0; k < listed; ++k) {
           const std::size_t s = slot(i, k);
-          const std::uint32_t j = nearest[k].second;
+          const std::uint32_t j = nearest[k].j;
           neighbour[s] = j;
           const double mi = grains.mass[i], mj = grains.mass[j];
           if (!one_kind) meff[s] = grains.frozen[j] ? mi : mi * mj / (mi + mj);
@@ -697,10 +715,7 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
   history_blocks.ensure_threads(omp_get_max_threads());
 #pragma omp parallel if (n > parallel_threshold())
   {
-    struct Key {
-      double rsq;
-      std::int64_t id;
-    };
+    using Key = PartnerOrder;
     Key keys_on_stack[64];
     std::uint32_t from_on_stack[64];
     std::vector<Key> key_spill;
@@ -729,11 +744,11 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
           const double dx = near_image(pi[0] - pj[0], box.lx);
           const double dy = near_image(pi[1] - pj[1], box.ly);
           const double dz = pi[2] - pj[2];
-          keys[k] = {dx * dx + dy * dy + dz * dz, grains.id[j]};
+          keys[k] = PartnerOrder::of(dx * dx + dy * dy + dz * dz, grains.radius[i] + grains.radius[j], j);
           from[k] = static_cast<std::uint32_t>(k);
         }
         std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
-          return keys[a].rsq != keys[b].rsq ? keys[a].rsq < keys[b].rsq : keys[a].id < keys[b].id;
+          return PartnerOrder::before(keys[a], keys[b], [&](std::uint32_t j) { return grains.id[j]; });
         });
         permute_slots(i, from, u);
       }

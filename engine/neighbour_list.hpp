@@ -37,9 +37,11 @@ struct CellGrid {
 // so that the k-th neighbours of the 8 grains of a group are 8 consecutive
 // slots. A group is as deep as its deepest grain; the rest are padding
 // (count says which are real). Each grain lists all its neighbours, mobile
-// and frozen, nearest first at the build (ties by id): a grain sums its
-// pair forces in this order, which depends neither on the storage order
-// nor on the thread count, and the slots that touch come first. Frozen
+// and frozen, smallest gap first at the build (the distance beyond
+// touching, r_ij - R_i - R_j; ties by distance, then id; with one radius:
+// nearest first): a grain sums its pair forces in this order, which
+// depends neither on the storage order nor on the thread count, and the
+// slots that touch come first, whatever the partners' sizes. Frozen
 // grains list nothing.
 // Each mobile-mobile pair has two slots, one per grain, each holding the
 // pair's tangential history oriented from its own grain; the kernel keeps
@@ -110,8 +112,8 @@ class NeighbourList {
   void build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
                       const ContactTable& history);
   static constexpr std::size_t kBalanceWindow = 256;
-  // Puts each grain's slots nearest first now (ties by id), as a build
-  // would order them, without searching for new neighbours: a list that
+  // Puts each grain's slots smallest gap first now, as a build would
+  // order them, without searching for new neighbours: a list that
   // lives long (FlowReference) keeps its touching slots in its first rows.
   // The positions are the store's, or, given `pos3`, the fused step's
   // records (x y z per grain, GrainRecords::pos3), which hold the state

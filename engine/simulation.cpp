@@ -69,7 +69,8 @@ bool Simulation::list_expired(const DriftExtent& extent) {
   if (!(flow.spread(extent.max_shift_off, cv, ca) <= settings.skin))
     return true;
   // The list lives on; the grains have moved as far as the plain bound
-  // allows: the list is put nearest first now and then every as many steps.
+  // allows: the list is put in order again (smallest gap first) now and
+  // then every as many steps.
   if (flow.reorder_every == 0) flow.reorder_every = flow.next_reorder = flow.drifts;
   if (flow.drifts >= flow.next_reorder) {
     reorder_due_ = true;

@@ -3,9 +3,11 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <map>
 #include <random>
 #include <set>
+#include <string>
 #include <utility>
 
 #include "engine/neighbour_list.hpp"
@@ -83,11 +85,13 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
           CHECK(((list.flags[s] & NeighbourList::kPartnerFrozen) != 0) == (g.frozen[j] != 0));
           CHECK((list.flags[s] & NeighbourList::kEngaged) == 0);
           if (speaks) ++speakers[key];
-          // Nearest first, ties by id.
+          // Smallest gap first (r - R_i - R_j), ties by distance, then id:
+          // the radii here differ (0.4 to 0.6), so this is not nearest first.
           if (k > 0) {
             const std::uint32_t prev = list.neighbour[list.slot(i, k - 1)];
             const double dp = distance_sq(g, box, i, prev), dj = distance_sq(g, box, i, j);
-            CHECK((dp < dj || (dp == dj && g.id[prev] < g.id[j])));
+            const double gp = std::sqrt(dp) - g.radius[i] - g.radius[prev], gj = std::sqrt(dj) - g.radius[i] - g.radius[j];
+            CHECK((gp < gj || (gp == gj && (dp < dj || (dp == dj && g.id[prev] < g.id[j])))));
           }
         }
       }
@@ -102,6 +106,48 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
       CHECK(list.padded_slot_count() == list.group_offset.back());
     }
   }
+}
+
+TEST_CASE("neighbour list: each grain's touching partners first whatever their sizes, after a build and a reorder") {
+  // Radii 0.4 to 0.6: a small partner that touches can be farther (by
+  // centre distance) than a large one that does not; the kernel's full
+  // path goes as deep as a group's last touching slot, so touching slots
+  // must lead (smallest gap first), where nearest first would mix them.
+  const Box box{7.3, 4.1};
+  GrainStore g = random_grains(600, box, 8.0, 5);
+  NeighbourList list;
+  list.build(g, box, 0.0, 0.3, ContactTable{});
+  auto check = [&](const std::string& when) {
+    INFO(when);
+    std::size_t touching = 0, mixed = 0;  // mixed: grains whose farthest touching partner is farther than a partner apart
+    for (std::size_t i = 0; i < g.size(); ++i) {
+      bool apart_seen = false;
+      double farthest_touching = 0.0, nearest_apart = 1e300;
+      for (std::size_t k = 0; k < list.count[i]; ++k) {
+        const std::uint32_t j = list.neighbour[list.slot(i, k)];
+        const double r = std::sqrt(distance_sq(g, box, i, j));
+        if (r < g.radius[i] + g.radius[j]) {
+          ++touching;
+          CHECK(!apart_seen);
+          farthest_touching = std::max(farthest_touching, r);
+        } else {
+          apart_seen = true;
+          nearest_apart = std::min(nearest_apart, r);
+        }
+      }
+      mixed += farthest_touching > nearest_apart ? 1 : 0;
+    }
+    CHECK(touching > 500);
+    CHECK(mixed > 20);  // grains whose lists nearest first would have mixed
+  };
+  check("after the build");
+  for (std::size_t i = 0; i < g.size(); ++i) {  // within skin / 2: the list still holds every pair in reach
+    if (g.frozen[i]) continue;
+    g.x[i] += 0.1 * std::sin(1.7 * static_cast<double>(i));
+    g.z[i] += 0.1 * std::cos(2.3 * static_cast<double>(i));
+  }
+  list.reorder(g, box);
+  check("after a reorder");
 }
 
 TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort") {
