@@ -1,4 +1,7 @@
 #include "engine/flow_reference.hpp"
+#include "engine/parallel.hpp"
+
+#include <omp.h>
 
 #include <algorithm>
 #include <cmath>
@@ -35,21 +38,51 @@ void FlowReference::fit(const GrainStore& g, double thickness, const FlowReferen
   layer = std::max(thickness, (*hi - *lo) / 4096.0);  // at most about 4096 layers, however tall the scene
   const std::size_t nodes = static_cast<std::size_t>(std::floor((*hi - z_min) / layer)) + 1;
   // Sums in fixed point (2^-40 d/tau), exact whatever the order: the
-  // profile does not depend on the storage order.
+  // profile depends neither on the storage order nor on the threads (each
+  // sums its share of the grains, then the shares are added).
   __extension__ typedef __int128 Sum;
   constexpr double kUnit = 0x1p40;
   auto fixed = [&](double v) { return static_cast<Sum>(std::nearbyint(v * kUnit)); };
+  const std::size_t threads = n > parallel_threshold() ? static_cast<std::size_t>(omp_get_max_threads()) : 1;
+  // Thread t's sums of x, y, z from sum_stride * t, its counts from
+  // count_stride * t (a cache line apart: no line shared).
+  const std::size_t sum_stride = 3 * nodes + 4, count_stride = nodes + 8;
+  std::vector<Sum> sums(sum_stride * threads, 0);
+  std::vector<std::int64_t> counts(count_stride * threads, 0);
+  bool broken = false;
+#pragma omp parallel num_threads(static_cast<int>(threads)) if (threads > 1)
+  {
+    const std::size_t t = static_cast<std::size_t>(omp_get_thread_num());
+    Sum* sum = sums.data() + sum_stride * t;
+    std::int64_t* in_layer = counts.data() + count_stride * t;
+    bool bad = false;
+#pragma omp for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t k = std::min(nodes - 1, static_cast<std::size_t>(std::floor((g.z_built[i] - z_min) / layer)));
+      ++in_layer[k];
+      if (g.frozen[i]) continue;
+      const double v_max = std::max({std::fabs(g.vx[i]), std::fabs(g.vy[i]), std::fabs(g.vz[i])});
+      if (!(v_max < 1e15)) bad = true;  // a broken state (or absurd speeds)
+      if (bad) continue;
+      sum[k] += fixed(g.vx[i]);
+      sum[nodes + k] += fixed(g.vy[i]);
+      sum[2 * nodes + k] += fixed(g.vz[i]);
+    }
+    if (bad) {
+#pragma omp atomic write
+      broken = true;
+    }
+  }
+  if (broken) return;  // V = 0 stays (the run's health check stops it)
   std::vector<Sum> sum_x(nodes, 0), sum_y(nodes, 0), sum_z(nodes, 0);
   std::vector<double> count(nodes, 0.0);
-  for (std::size_t i = 0; i < n; ++i) {
-    const std::size_t k = std::min(nodes - 1, static_cast<std::size_t>(std::floor((g.z_built[i] - z_min) / layer)));
-    count[k] += 1.0;
-    if (g.frozen[i]) continue;
-    const double v_max = std::max({std::fabs(g.vx[i]), std::fabs(g.vy[i]), std::fabs(g.vz[i])});
-    if (!(v_max < 1e15)) return;  // a broken state (or absurd speeds): V = 0 stays
-    sum_x[k] += fixed(g.vx[i]);
-    sum_y[k] += fixed(g.vy[i]);
-    sum_z[k] += fixed(g.vz[i]);
+  for (std::size_t t = 0; t < threads; ++t) {
+    for (std::size_t k = 0; k < nodes; ++k) {
+      sum_x[k] += sums[sum_stride * t + k];
+      sum_y[k] += sums[sum_stride * t + nodes + k];
+      sum_z[k] += sums[sum_stride * t + 2 * nodes + k];
+      count[k] += static_cast<double>(counts[count_stride * t + k]);
+    }
   }
   vx.assign(nodes, 0.0);
   vy.assign(nodes, 0.0);
