@@ -102,6 +102,7 @@ void for_each_range_near(const CellGrid& grid, double x, double y, double z, F&&
     }
   }
 }
+
 // Puts up to kMost partners in order of gap by rank, without a branch
 // per comparison: each one's place is the number of gaps below its own,
 // counted 8 at a time. A grain lists 10 to 20 partners, and a sort of so
@@ -110,7 +111,7 @@ void for_each_range_near(const CellGrid& grid, double x, double y, double z, F&&
 // returns false, having moved nothing, where it cannot say: two partners
 // at exactly one gap (PartnerOrder::before decides; the caller sorts), or
 // more than kMost partners, or no AVX-512.
-class NearestFirst {
+class RankByGap {
  public:
   static constexpr std::size_t kMost = 32;
   bool sort(PartnerOrder* pairs, std::size_t n) {
@@ -386,7 +387,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
 
   // Grain i's partners from the search, smallest gap first (PartnerOrder).
-  auto candidates = [&](std::size_t i, std::vector<PartnerOrder>& out, NearestFirst& order) {
+  auto candidates = [&](std::size_t i, std::vector<PartnerOrder>& out, RankByGap& order) {
     const std::size_t at_search = old_of.empty() ? i : old_of[i], listed = count[i];
     const std::uint32_t* partner = found.of(at_search);
     if (out.size() < listed) out.resize(listed);
@@ -429,7 +430,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
 #pragma omp parallel if (n > parallel_threshold())
   {
     std::vector<PartnerOrder> nearest;
-    NearestFirst order;
+    RankByGap order;
 #pragma omp for schedule(dynamic, 32)
     for (std::size_t G = 0; G < group_count; ++G) {
       for (std::size_t i = G * kGroupSize; i < std::min(n, (G + 1) * kGroupSize); ++i) {
