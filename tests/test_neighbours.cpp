@@ -150,6 +150,33 @@ TEST_CASE("neighbour list: each grain's touching partners first whatever their s
   check("after a reorder");
 }
 
+TEST_CASE("neighbour list: on a lattice (many partners at one gap) ties go by distance, then id") {
+  // A simple cubic lattice of spacing 1 and diameter 1 in a periodic 6 x 6
+  // box: every grain has 6 partners at gap 0, 12 at sqrt(2) - 1, 8 at
+  // sqrt(3) - 1 within the skin: the rank sort gives up on ties and the
+  // exact order is the fallback's.
+  const Box box{6.0, 6.0};
+  GrainStore g;
+  std::int64_t id = 500;
+  for (int z = 0; z < 4; ++z)
+    for (int y = 0; y < 6; ++y)
+      for (int x = 0; x < 6; ++x) g.add(id--, x + 0.5, y + 0.5, z + 0.5, 0.5, 1.0, false);  // ids fall with the index
+  NeighbourList list;
+  list.build(g, box, 0.0, 0.8, ContactTable{});
+  std::size_t ties = 0;
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    CHECK(list.count[i] >= 10);
+    for (std::size_t k = 1; k < list.count[i]; ++k) {
+      const std::uint32_t prev = list.neighbour[list.slot(i, k - 1)], j = list.neighbour[list.slot(i, k)];
+      const double dp = distance_sq(g, box, i, prev), dj = distance_sq(g, box, i, j);
+      const double gp = std::sqrt(dp) - 1.0, gj = std::sqrt(dj) - 1.0;
+      CHECK((gp < gj || (gp == gj && (dp < dj || (dp == dj && g.id[prev] < g.id[j])))));
+      ties += dp == dj ? 1 : 0;
+    }
+  }
+  CHECK(ties > g.size());  // the ties were there to break
+}
+
 TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort") {
   const Box box{6.0, 6.0};
   GrainStore g = random_grains(300, box, 5.0, 9);
