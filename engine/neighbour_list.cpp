@@ -742,10 +742,9 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
           const std::uint32_t j = neighbour[slot(i, k)];
           double pj[3];
           position(j, pj);
-          const double dx = near_image(pi[0] - pj[0], box.lx);
-          const double dy = near_image(pi[1] - pj[1], box.ly);
-          const double dz = pi[2] - pj[2];
-          keys[k] = PartnerOrder::of(dx * dx + dy * dy + dz * dz, grains.radius[i] + grains.radius[j], j);
+          // (the build's arithmetic: a reorder puts them as a build would)
+          keys[k] = PartnerOrder::of(squared_distance(pi[0], pi[1], pi[2], pj[0], pj[1], pj[2], box.lx, box.ly),
+                                     grains.radius[i] + grains.radius[j], j);
           from[k] = static_cast<std::uint32_t>(k);
         }
         std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct

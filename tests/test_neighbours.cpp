@@ -44,6 +44,15 @@ double distance_sq(const GrainStore& g, const Box& box, std::size_t i, std::size
   return dx * dx + dy * dy + dz * dz;
 }
 
+// Grain i lists partner a before b as the list orders them: the smaller gap
+// r - (R_i + R_j) first (the list's own arithmetic), then the nearer, then
+// the smaller id.
+bool listed_in_order(const GrainStore& g, const Box& box, std::size_t i, std::size_t a, std::size_t b) {
+  const double da = distance_sq(g, box, i, a), db = distance_sq(g, box, i, b);
+  const double ga = std::sqrt(da) - (g.radius[i] + g.radius[a]), gb = std::sqrt(db) - (g.radius[i] + g.radius[b]);
+  return ga < gb || (ga == gb && (da < db || (da == db && g.id[a] < g.id[b])));
+}
+
 GrainStore random_grains(std::size_t n, const Box& box, double height, std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> ux(0, box.lx), uy(0, box.ly), uz(0, height), ur(0.4, 0.6);
@@ -87,12 +96,7 @@ TEST_CASE("neighbour list equals brute force, including periodic images and froz
           if (speaks) ++speakers[key];
           // Smallest gap first (r - R_i - R_j), ties by distance, then id:
           // the radii here differ (0.4 to 0.6), so this is not nearest first.
-          if (k > 0) {
-            const std::uint32_t prev = list.neighbour[list.slot(i, k - 1)];
-            const double dp = distance_sq(g, box, i, prev), dj = distance_sq(g, box, i, j);
-            const double gp = std::sqrt(dp) - g.radius[i] - g.radius[prev], gj = std::sqrt(dj) - g.radius[i] - g.radius[j];
-            CHECK((gp < gj || (gp == gj && (dp < dj || (dp == dj && g.id[prev] < g.id[j])))));
-          }
+          if (k > 0) CHECK(listed_in_order(g, box, i, list.neighbour[list.slot(i, k - 1)], j));
         }
       }
       for (const auto& [key, slots] : slots_of_pair) CHECK(speakers[key] == 1);
@@ -168,10 +172,8 @@ TEST_CASE("neighbour list: on a lattice (many partners at one gap) ties go by di
     CHECK(list.count[i] >= 10);
     for (std::size_t k = 1; k < list.count[i]; ++k) {
       const std::uint32_t prev = list.neighbour[list.slot(i, k - 1)], j = list.neighbour[list.slot(i, k)];
-      const double dp = distance_sq(g, box, i, prev), dj = distance_sq(g, box, i, j);
-      const double gp = std::sqrt(dp) - 1.0, gj = std::sqrt(dj) - 1.0;
-      CHECK((gp < gj || (gp == gj && (dp < dj || (dp == dj && g.id[prev] < g.id[j])))));
-      ties += dp == dj ? 1 : 0;
+      CHECK(listed_in_order(g, box, i, prev, j));
+      ties += distance_sq(g, box, i, prev) == distance_sq(g, box, i, j) ? 1 : 0;
     }
   }
   CHECK(ties > g.size());  // the ties were there to break
