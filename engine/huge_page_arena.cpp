@@ -51,6 +51,7 @@ struct Arena {
   int collapses = -1;
   std::set<std::uintptr_t> split;  // huge pages return_memory() split
   std::atomic<bool> on{on_by_default()};
+  bool keep_freed = false;  // freed memory stays resident (keep_freed())
 
   bool owns(std::uintptr_t p) const {
     return std::any_of(chunks.begin(), chunks.end(), [&](const auto& c) { return p >= c.first && p < c.second; });
@@ -116,7 +117,7 @@ struct Arena {
   // in use are split (and remembered, for rejoin()).
   void return_all() {
 #if PLUGFLOW_HUGE_PAGES_AVAILABLE
-    if (collapses != 1) return;
+    if (collapses != 1 || keep_freed) return;
     for (const auto& [start, stop] : free) {
       const std::uintptr_t lo = round_up(start, kSmallPage), hi = round_down(stop, kSmallPage);
       if (lo >= hi) continue;
@@ -145,7 +146,9 @@ struct Arena {
     free.emplace(start, stop);
 #if PLUGFLOW_HUGE_PAGES_AVAILABLE
     // The whole pages of the free range that this block touched: their
-    // memory goes back now (they read as zeros when touched again).
+    // memory goes back now (they read as zeros when touched again), unless
+    // it is kept for the next block.
+    if (keep_freed) return;
     const std::uintptr_t lo = std::max(round_down(p, kPage), round_up(start, kPage));
     const std::uintptr_t hi = std::min(round_up(p + bytes, kPage), round_down(stop, kPage));
     if (lo < hi) madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_DONTNEED);
@@ -200,6 +203,17 @@ void return_memory() {
 
 void enable(bool on) { arena().on.store(on, std::memory_order_relaxed); }
 bool enabled() { return arena().on.load(std::memory_order_relaxed); }
+
+void keep_freed(bool on) {
+  Arena& a = arena();
+  std::lock_guard<std::mutex> lock(a.mutex);
+  a.keep_freed = on;
+}
+bool keeps_freed() {
+  Arena& a = arena();
+  std::lock_guard<std::mutex> lock(a.mutex);
+  return a.keep_freed;
+}
 
 Usage usage() {
   Arena& a = arena();

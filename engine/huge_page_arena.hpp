@@ -35,7 +35,7 @@ void release(void* p, std::size_t bytes) noexcept;
 // (MADV_COLLAPSE, Linux 6.1): the huge pages it splits are collapsed when a
 // block is next taken in them. For the moments before a peak, such as a
 // list rebuild (release_force_buffers); elsewhere only a freed block's
-// whole huge pages go back.
+// whole huge pages go back. Nothing while keep_freed(true).
 void return_memory();
 
 // Whether allocate() takes large blocks from the arena from now on (blocks
@@ -43,6 +43,29 @@ void return_memory();
 // PLUGFLOW_HUGE_PAGES=off.
 void enable(bool on);
 bool enabled();
+
+// Whether memory freed in the arena stays resident, for the next block to
+// take without page faults, instead of going back to the system (release()
+// then keeps a freed block's whole huge pages, and return_memory() does
+// nothing). Off by default. A list rebuild frees and takes the same
+// transient tables each time; on this machine taking them in pages that
+// went back costs about 3 ms a build (faults, zeroing, collapses) on a
+// 23000-grain chute. Simulation keeps freed memory on stores below the
+// memory regime (records_in_place_from) and gives it back from there up
+// (bench/README.md, session 26). A process-wide policy: the last call wins.
+void keep_freed(bool on);
+bool keeps_freed();
+// keep_freed(on) for a scope, then the policy before it (tests).
+class KeepFreedScope {
+ public:
+  explicit KeepFreedScope(bool on) : before_(keeps_freed()) { keep_freed(on); }
+  ~KeepFreedScope() { keep_freed(before_); }
+  KeepFreedScope(const KeepFreedScope&) = delete;
+  KeepFreedScope& operator=(const KeepFreedScope&) = delete;
+
+ private:
+  bool before_;
+};
 
 struct Usage {
   std::size_t reserved = 0;     // address space of the chunks

@@ -5,6 +5,7 @@
 #include <numbers>
 #include <sstream>
 
+#include "engine/huge_page_arena.hpp"
 #include "engine/integrator.hpp"
 #include "engine/parallel.hpp"
 #include "engine/stability.hpp"
@@ -33,6 +34,11 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
 }
 
 void Simulation::rebuild() {
+  // Below the memory regime (the store that writes its records in place) a
+  // build takes its transient tables in memory the last build freed, kept
+  // resident: about 3 ms a build less on a 23000-grain chute, for a few MB
+  // (bench/README.md, session 26). From there up it goes back at once.
+  huge_pages::keep_freed(grains.size() < records_in_place_from());
   release_force_buffers();  // stale between steps; the history table takes their memory
   records.release();        // (the store is up to date: Simulation::advance wrote them back)
   const FlowReference previous_flow = list.flow.take_profile();  // A is fitted from it after the build

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "engine/aligned_vector.hpp"
@@ -154,6 +155,7 @@ long resident_kb() {
 
 TEST_CASE("huge pages: return_memory gives back the free part of a huge page in use, and it is whole again when taken") {
   huge_pages::enable(true);
+  const huge_pages::KeepFreedScope give_back(false);  // (a list build of a small store may have left it on)
   const std::size_t edge = 256 << 10, middle = 1536 << 10;  // three blocks inside one 2 MiB page
   // A fresh huge page: a block that ends on one (its own pages come and go whole).
   void* pad = huge_pages::allocate(2 << 20);
@@ -190,4 +192,36 @@ TEST_CASE("huge pages: return_memory gives back the free part of a huge page in 
   huge_pages::release(before, edge);
   huge_pages::release(after, edge);
   huge_pages::release(pad, 2 << 20);
+}
+
+TEST_CASE("huge pages: with keep_freed, freed memory stays resident for the next block; without, it goes back") {
+  huge_pages::enable(true);
+  const std::size_t bytes = std::size_t{8} << 20;  // four huge pages whole, whatever the block's start
+  auto resident_after_release = [&](bool keep) {
+    const huge_pages::KeepFreedScope policy(keep);
+    CHECK(huge_pages::keeps_freed() == keep);
+    auto* block = static_cast<unsigned char*>(huge_pages::allocate(bytes));
+    std::memset(block, 5, bytes);
+    const long held = resident_kb();
+    huge_pages::release(block, bytes);
+    huge_pages::return_memory();
+    const long dropped = held - resident_kb();
+    // Taken again (first fit: where it was), a kept block still holds
+    // what was written; one that went back reads as zeros.
+    auto* again = static_cast<unsigned char*>(huge_pages::allocate(bytes));
+    const bool same_place = again == block;
+    const unsigned char seen = again[bytes / 2];
+    huge_pages::release(again, bytes);
+    return std::tuple{dropped, same_place, seen};
+  };
+  const bool before = huge_pages::keeps_freed();
+  const auto [kept_drop, kept_same, kept_seen] = resident_after_release(true);
+  CHECK(kept_drop < 512);  // kB: nothing went back
+  if (kept_same) CHECK(kept_seen == 5);
+  const auto [given_drop, given_same, given_seen] = resident_after_release(false);
+  if (thp_setting("enabled") != "never") {
+    CHECK(given_drop >= 4096);  // at least the two huge pages wholly inside any 8 MiB block
+    if (given_same) CHECK(given_seen == 0);
+  }
+  CHECK(huge_pages::keeps_freed() == before);  // the scope put the policy back
 }

@@ -105,6 +105,7 @@ TEST_CASE("memory census: the state is held once, in the records through fused s
 
 TEST_CASE("memory census: the arena's resident bytes rise with the pages a block touches and fall when it is freed") {
   huge_pages::enable(true);
+  const huge_pages::KeepFreedScope give_back(false);  // (a list build of a small store may have left it on)
   if (huge_pages::usage().reserved == 0) {  // no arena yet: make one
     AlignedVector<double> probe(std::size_t{1} << 14);
     (void)probe;
@@ -120,4 +121,19 @@ TEST_CASE("memory census: the arena's resident bytes rise with the pages a block
   }
   // Its whole huge pages go back at once (the arena's give_back).
   CHECK(huge_pages::usage().resident <= before + (std::size_t{4} << 20));
+}
+
+TEST_CASE("memory census: a list build keeps freed memory resident below the memory regime and gives it back from there") {
+  const huge_pages::KeepFreedScope restore(huge_pages::keeps_freed());
+  const std::size_t in_place_from = records_in_place_from();
+  Simulation sim = testing::falling_pile(300);
+  sim.setup();  // a build: 300 grains are far below the regime
+  CHECK(huge_pages::keeps_freed());
+  set_records_in_place_from(sim.grains.size());  // the same store counted as large
+  sim.setup();                                  // (its list built again)
+  CHECK_FALSE(huge_pages::keeps_freed());
+  set_records_in_place_from(sim.grains.size() + 1);
+  sim.setup();
+  CHECK(huge_pages::keeps_freed());
+  set_records_in_place_from(in_place_from);
 }
