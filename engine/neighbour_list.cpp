@@ -108,13 +108,29 @@ void for_each_range_near(const CellGrid& grid, double x, double y, double z, F&&
 // counted 8 at a time. A grain lists 10 to 20 partners, and a sort of so
 // few spent its time on mispredicted branches (the fill's partners took
 // 2.5 ms a build on 20000 grains; bench/README.md, session 25). sort()
-// returns false, having moved nothing, where it cannot say: two partners
-// at exactly one gap (PartnerOrder::before decides; the caller sorts), or
-// more than kMost partners, or no AVX-512.
+// and order() return false, having moved nothing, where they cannot say:
+// two partners at exactly one gap (PartnerOrder::before decides; the
+// caller sorts), or more than kMost partners, or no AVX-512.
 class RankByGap {
  public:
   static constexpr std::size_t kMost = 32;
+  // The pairs themselves in order (the fill).
   bool sort(PartnerOrder* pairs, std::size_t n) {
+    if (!rank(pairs, n)) return false;
+    for (std::size_t k = 0; k < n; ++k) sorted_[rank_[k]] = pairs[k];
+    std::copy(sorted_, sorted_ + n, pairs);
+    return true;
+  }
+  // Where each place's pair was: pairs[from[r]] is the r-th (a reorder,
+  // which moves the slots' other fields with them).
+  bool order(const PartnerOrder* pairs, std::size_t n, std::uint32_t* from) {
+    if (!rank(pairs, n)) return false;
+    for (std::size_t k = 0; k < n; ++k) from[rank_[k]] = static_cast<std::uint32_t>(k);
+    return true;
+  }
+
+ private:
+  bool rank(const PartnerOrder* pairs, std::size_t n) {
 #if defined(__AVX512F__)
     if (n > kMost) return false;
     const std::size_t vectors = (n + simd8::kLanes - 1) / simd8::kLanes;
@@ -131,8 +147,6 @@ class RankByGap {
       if (level != 1) return false;
       rank_[k] = static_cast<std::uint8_t>(below);
     }
-    for (std::size_t k = 0; k < n; ++k) sorted_[rank_[k]] = pairs[k];
-    std::copy(sorted_, sorted_ + n, pairs);
     return true;
 #else
     (void)pairs;
@@ -140,8 +154,6 @@ class RankByGap {
     return false;
 #endif
   }
-
- private:
   static constexpr double kFar = std::numeric_limits<double>::infinity();  // padding: below nothing
   alignas(64) double key_[kMost];
   std::uint8_t rank_[kMost];
@@ -722,6 +734,7 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
     std::vector<Key> key_spill;
     std::vector<std::uint32_t> from_spill;
     GroupHistory history;
+    RankByGap ranks;
     const int me = omp_get_thread_num();
 #pragma omp for schedule(static)
     for (std::size_t G = 0; G < groups(); ++G) {  // by groups: a group's lanes share its history blocks
@@ -747,9 +760,10 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
                                      grains.radius[i] + grains.radius[j], j);
           from[k] = static_cast<std::uint32_t>(k);
         }
-        std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
-          return PartnerOrder::before(keys[a], keys[b], [&](std::uint32_t j) { return grains.id[j]; });
-        });
+        if (!ranks.order(keys, listed, from))  // two at one gap (a lattice), or many partners
+          std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
+            return PartnerOrder::before(keys[a], keys[b], [&](std::uint32_t j) { return grains.id[j]; });
+          });
         permute_slots(i, from, u);
       }
       put_group_history(G, u, me);
