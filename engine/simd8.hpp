@@ -237,25 +237,6 @@ inline void sqrt_and_inverse(V x, V& r, V& inverse) {
   inverse = fma(y, fma(-r, y, broadcast(1.0)), y);
 }
 
-// e^x to about 1 ulp (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2,
-// a degree-13 Taylor polynomial in explicit FMAs, then 2^k from the
-// exponent bits); 0 below -708. Not glibc's exp bit for bit, but the same
-// bits for the same x on every call.
-inline V exp(V x) {
-  const V xc = x < -708.0 ? -708.0 : (x > 709.0 ? 709.0 : x);
-  const V shifter = broadcast(0x1.8p52);
-  const V k = fma(xc, broadcast(1.4426950408889634), shifter) - shifter;  // nearest integer to x / ln 2
-  const V r = fma(k, broadcast(-1.9082149292705877e-10), fma(k, broadcast(-0.693147180369123816490), xc));
-  V p = broadcast(1.0 / 6227020800.0);  // 1/13!
-  const double c[13] = {1.0 / 479001600.0, 1.0 / 39916800.0, 1.0 / 3628800.0, 1.0 / 362880.0, 1.0 / 40320.0,
-                        1.0 / 5040.0,      1.0 / 720.0,      1.0 / 120.0,      1.0 / 24.0,     1.0 / 6.0,
-                        0.5,               1.0,              1.0};
-  for (double ci : c) p = fma(p, r, broadcast(ci));
-  const M bits = (__builtin_convertvector(k, M) + 1023) << 52;
-  const V e = p * reinterpret_cast<V>(bits);
-  return x < -708.0 ? V{} : e;
-}
-inline double exp(double x) { return std::exp(x); }
 
 inline V abs(V x) { return reinterpret_cast<V>(reinterpret_cast<M>(x) & INT64_MAX); }
 inline V select(M m, V a, V b) { return m ? a : b; }
@@ -272,6 +253,41 @@ inline unsigned bits(M m) {
 #endif
 }
 inline bool any(M m) { return bits(m) != 0; }
+
+// e^r for |r| <= ln 2 / 2: the degree-13 Taylor polynomial, by Estrin's
+// scheme in explicit FMAs (products of r^2, r^4, r^8 with pairs of terms:
+// 6 steps deep instead of Horner's 13, the same terms), its last two steps
+// 1 + r (1 + r q) as Horner's, which keeps the result within 1 ulp.
+inline V exp_reduced(V r) {
+  const V r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
+  const auto pair = [&](double hi, double lo) { return fma(broadcast(hi), r, broadcast(lo)); };
+  const V q01 = pair(1.0 / 6.0, 0.5), q23 = pair(1.0 / 120.0, 1.0 / 24.0), q45 = pair(1.0 / 5040.0, 1.0 / 720.0),
+          q67 = pair(1.0 / 362880.0, 1.0 / 40320.0), q89 = pair(1.0 / 39916800.0, 1.0 / 3628800.0),
+          q1011 = pair(1.0 / 6227020800.0, 1.0 / 479001600.0);
+  const V q = fma(fma(q1011, r2, q89), r8, fma(fma(q67, r2, q45), r4, fma(q23, r2, q01)));  // sum r^i / (i + 2)!
+  return fma(fma(q, r, broadcast(1.0)), r, broadcast(1.0));
+}
+
+// e^x to about 1 ulp (Cody-Waite reduction x = k ln 2 + r, |r| <= ln 2 / 2,
+// exp_reduced(r), then 2^k from the exponent bits); 0 below -708. Not
+// glibc's exp bit for bit, but the same bits for the same x on every call,
+// whatever the other lanes hold: where every lane has k = 0 (|x| < ln 2 / 2,
+// as the cohesive well's -delta^2 / ell^2 in contact) the reduction is
+// exact (r = x, 2^k = 1) and is left out, which gives the same bits
+// (tests/test_simd8_exp.cpp). The fast path and Estrin's scheme made the
+// paper's cohesive chute 5 to 8% faster (bench/README.md, session 26).
+inline V exp(V x) {
+  const V shifter = broadcast(0x1.8p52);
+  const V k0 = fma(x, broadcast(1.4426950408889634), shifter) - shifter;  // nearest integer to x / ln 2
+  if (!any(k0 != 0.0)) return exp_reduced(x);
+  const V xc = x < -708.0 ? -708.0 : (x > 709.0 ? 709.0 : x);
+  const V k = fma(xc, broadcast(1.4426950408889634), shifter) - shifter;
+  const V r = fma(k, broadcast(-1.9082149292705877e-10), fma(k, broadcast(-0.693147180369123816490), xc));
+  const M bits = (__builtin_convertvector(k, M) + 1023) << 52;
+  const V e = exp_reduced(r) * reinterpret_cast<V>(bits);
+  return x < -708.0 ? V{} : e;
+}
+inline double exp(double x) { return std::exp(x); }
 
 inline double min(V v) {  // the smallest lane (none NaN)
 #if defined(__AVX512F__)
