@@ -237,7 +237,6 @@ inline void sqrt_and_inverse(V x, V& r, V& inverse) {
   inverse = fma(y, fma(-r, y, broadcast(1.0)), y);
 }
 
-
 inline V abs(V x) { return reinterpret_cast<V>(reinterpret_cast<M>(x) & INT64_MAX); }
 inline V select(M m, V a, V b) { return m ? a : b; }
 inline V max(V a, V b) { return a > b ? a : b; }
