@@ -39,6 +39,7 @@ struct ContactRow {
   M counted;                                 // pass 2, with kMeasure: the lanes that touch and speak
   std::size_t k;                             // the row (slot depth) in its group
   bool holds;                                // pass 2: some lane touches (the row keeps a history block)
+  bool well_only;                            // pass 1: lanes in the cohesive well, none touching or holding
 };
 
 // The block times of a thread's evaluations (block_times_on()).
@@ -741,6 +742,7 @@ class Kernel {
         __builtin_prefetch(h->u[0]);
         __builtin_prefetch(h->u[1]);
         __builtin_prefetch(h->u[2]);
+        if constexpr (Cohesion::enabled) rows[full].well_only = false;
         ++full;
         continue;
       }
@@ -750,6 +752,7 @@ class Kernel {
       // mispredict at every switch between full and skipped rows): the row
       // is written in any case and kept if it needs the full path.
       const bool needs_full = simd8::any(row.touching | row.in_reach);
+      if constexpr (Cohesion::enabled) rows[full].well_only = !simd8::any(row.touching);
       full += needs_full ? 1 : 0;
       // A row that needs nothing now: its clearance, a lower bound of the
       // smallest gap beyond the reach of its lanes (r from the 14-bit
@@ -790,6 +793,23 @@ class Kernel {
         f_coh = in_well ? cohesion.force(overlap) : V{};
         if constexpr (kMeasure) e_cohesion += in_well & speaks ? cohesion.energy(overlap) : V{};
         if (req_.cohesive_contacts) engaged = engaged | in_well;
+      }
+      if (Cohesion::enabled && contact.well_only) {  // (constexpr first: at A = 0 nothing reads well_only)
+        // No lane touches or held history: the cohesive force alone. What
+        // the full path would find for such lanes (no spring, damping or
+        // tangential force, u = 0), without their velocities: pass 3 adds
+        // the same to the same sums. Bonds near touching are as many as
+        // contacts in a cohesive pile: a quarter of the rows here.
+        contact.trial = laws::TangentialTrial<V>{};
+        simd8::store(pflags + s0, simd8::narrow(flags & ~std::int64_t{NeighbourList::kHeld}));
+        contact.holds = false;
+        contact.f_spring = V{};
+        contact.f_damp = V{};
+        contact.f_coh = f_coh;
+        if constexpr (kMeasure) contact.counted = M{};
+        const unsigned changed = simd8::bits(speaks & (engaged != before));
+        if (changed) log_events(changed, engaged, s0, i0, j, ended);
+        continue;
       }
       const V meff = kUniform ? ((flags & NeighbourList::kPartnerFrozen) != 0 ? mass_alone_ : mass_pair_)
                               : simd8::load(pmeff + s0);
@@ -859,6 +879,25 @@ class Kernel {
     for (std::size_t q = 0; q < full; ++q) {
       ContactRow& row = rows[q];
       using simd8::fma;
+      if (Cohesion::enabled && row.well_only) {  // (pass 2): u = 0 and f_t = 0; nothing adds to the other sums
+        if (const std::uint32_t block = history_row[row.k]; block != HistoryPool::kZero) {
+          HistoryBlock& h = blocks[block];
+          simd8::store(h.u[0], V{});
+          simd8::store(h.u[1], V{});
+          simd8::store(h.u[2], V{});
+        }
+        coh_x = fma(row.f_coh, row.nx, coh_x);
+        coh_y = fma(row.f_coh, row.ny, coh_y);
+        coh_z = fma(row.f_coh, row.nz, coh_z);
+        if constexpr (kVirial) {
+          const V fn = row.f_spring + row.f_damp + row.f_coh;
+          const V d[3] = {row.dx, row.dy, row.dz};
+          const V f[3] = {fn * row.nx, fn * row.ny, fn * row.nz};
+          for (int a = 0; a < 3; ++a)
+            for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
+        }
+        continue;
+      }
       V u0, u1, u2, ft0, ft1, ft2;
       laws::TangentialTrial<V> trial = row.trial;
       if constexpr (!kDamped) {  // as stick's trial force, bit for bit (-0 where u = 0 adds as +0 to the sums)
