@@ -876,6 +876,13 @@ class Kernel {
     // contracted them when these sums were in pass 2).
     V spring_x{}, spring_y{}, spring_z{}, damp_x{}, damp_y{}, damp_z{}, coh_x{}, coh_y{}, coh_z{};
     V tan_x{}, tan_y{}, tan_z{};
+    // Each grain holds half of r_ij (x) F_ij.
+    const auto add_virial = [&](const ContactRow& row, V fn, V ft0, V ft1, V ft2) {
+      const V d[3] = {row.dx, row.dy, row.dz};
+      const V f[3] = {simd8::fma(fn, row.nx, ft0), simd8::fma(fn, row.ny, ft1), simd8::fma(fn, row.nz, ft2)};
+      for (int a = 0; a < 3; ++a)
+        for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
+    };
     for (std::size_t q = 0; q < full; ++q) {
       ContactRow& row = rows[q];
       using simd8::fma;
@@ -889,13 +896,7 @@ class Kernel {
         coh_x = fma(row.f_coh, row.nx, coh_x);
         coh_y = fma(row.f_coh, row.ny, coh_y);
         coh_z = fma(row.f_coh, row.nz, coh_z);
-        if constexpr (kVirial) {
-          const V fn = row.f_spring + row.f_damp + row.f_coh;
-          const V d[3] = {row.dx, row.dy, row.dz};
-          const V f[3] = {fn * row.nx, fn * row.ny, fn * row.nz};
-          for (int a = 0; a < 3; ++a)
-            for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
-        }
+        if constexpr (kVirial) add_virial(row, row.f_spring + row.f_damp + row.f_coh, V{}, V{}, V{});
         continue;
       }
       V u0, u1, u2, ft0, ft1, ft2;
@@ -945,13 +946,7 @@ class Kernel {
       nfty = nfty + fma(nz, ft0, -(nx * ft2));
       nftz = nftz + fma(nx, ft1, -(ny * ft0));
       if constexpr (kMeasure) e_tangential += row.counted ? tangential.energy(u0, u1, u2) : V{};
-      if constexpr (kVirial) {
-        // Each grain holds half of r_ij (x) F_ij.
-        const V d[3] = {row.dx, row.dy, row.dz};
-        const V f[3] = {fma(fn, nx, ft0), fma(fn, ny, ft1), fma(fn, nz, ft2)};
-        for (int a = 0; a < 3; ++a)
-          for (int c = 0; c < 3; ++c) vir[3 * a + c] += 0.5 * d[a] * f[c];
-      }
+      if constexpr (kVirial) add_virial(row, fn, ft0, ft1, ft2);
     }
 
     // Per grain: gravity, force and torque, the energy terms and the kick;
