@@ -107,26 +107,34 @@ void for_each_range_near(const CellGrid& grid, double x, double y, double z, F&&
 // per comparison: each one's place is the number of gaps below its own,
 // counted 8 at a time. A grain lists 10 to 20 partners, and a sort of so
 // few spent its time on mispredicted branches (the fill's partners took
-// 2.5 ms a build on 20000 grains; bench/README.md, session 25). sort()
-// and order() return false, having moved nothing, where they cannot say:
-// two partners at exactly one gap (PartnerOrder::before decides; the
-// caller sorts), or more than kMost partners, or no AVX-512.
+// 2.5 ms a build on 20000 grains; bench/README.md, session 25). Where
+// the ranks cannot say (two partners at exactly one gap, a lattice; more
+// than kMost partners; no AVX-512), std::sort with PartnerOrder::before
+// decides, so the order is the same either way. `id`: a partner's id.
 class RankByGap {
  public:
   static constexpr std::size_t kMost = 32;
   // The pairs themselves in order (the fill).
-  bool sort(PartnerOrder* pairs, std::size_t n) {
-    if (!rank(pairs, n)) return false;
+  template <class Id>
+  void sort(PartnerOrder* pairs, std::size_t n, Id&& id) {
+    if (!rank(pairs, n))
+      return std::sort(pairs, pairs + n, [&](const PartnerOrder& a, const PartnerOrder& b) {
+        return PartnerOrder::before(a, b, id);
+      });
     for (std::size_t k = 0; k < n; ++k) sorted_[rank_[k]] = pairs[k];
     std::copy(sorted_, sorted_ + n, pairs);
-    return true;
   }
   // Where each place's pair was: pairs[from[r]] is the r-th (a reorder,
   // which moves the slots' other fields with them).
-  bool order(const PartnerOrder* pairs, std::size_t n, std::uint32_t* from) {
-    if (!rank(pairs, n)) return false;
+  template <class Id>
+  void order(const PartnerOrder* pairs, std::size_t n, std::uint32_t* from, Id&& id) {
+    if (!rank(pairs, n)) {
+      std::iota(from, from + n, std::uint32_t{0});
+      return std::sort(from, from + n, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
+        return PartnerOrder::before(pairs[a], pairs[b], id);
+      });
+    }
     for (std::size_t k = 0; k < n; ++k) from[rank_[k]] = static_cast<std::uint32_t>(k);
-    return true;
   }
 
  private:
@@ -409,10 +417,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
           squared_distance(grains.x[i], grains.y[i], grains.z[i], grains.x[j], grains.y[j], grains.z[j], box.lx, box.ly),
           grains.radius[i] + grains.radius[j], j);
     }
-    if (!order.sort(out.data(), listed))  // two at one gap (a lattice), or many partners
-      std::sort(out.begin(), out.begin() + listed, [&](const PartnerOrder& a, const PartnerOrder& b) {
-        return PartnerOrder::before(a, b, [&](std::uint32_t j) { return grains.id[j]; });
-      });
+    order.sort(out.data(), listed, [&](std::uint32_t j) { return grains.id[j]; });
     return listed;
   };
 
@@ -728,10 +733,9 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
   history_blocks.ensure_threads(omp_get_max_threads());
 #pragma omp parallel if (n > parallel_threshold())
   {
-    using Key = PartnerOrder;
-    Key keys_on_stack[64];
+    PartnerOrder keys_on_stack[64];
     std::uint32_t from_on_stack[64];
-    std::vector<Key> key_spill;
+    std::vector<PartnerOrder> key_spill;
     std::vector<std::uint32_t> from_spill;
     GroupHistory history;
     RankByGap ranks;
@@ -747,7 +751,7 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
           key_spill.resize(listed);
           from_spill.resize(listed);
         }
-        Key* keys = listed <= 64 ? keys_on_stack : key_spill.data();
+        PartnerOrder* keys = listed <= 64 ? keys_on_stack : key_spill.data();
         std::uint32_t* from = listed <= 64 ? from_on_stack : from_spill.data();
         double pi[3];
         position(i, pi);
@@ -758,12 +762,8 @@ void NeighbourList::reorder(const GrainStore& grains, const Box& box, const doub
           // (the build's arithmetic: a reorder puts them as a build would)
           keys[k] = PartnerOrder::of(squared_distance(pi[0], pi[1], pi[2], pj[0], pj[1], pj[2], box.lx, box.ly),
                                      grains.radius[i] + grains.radius[j], j);
-          from[k] = static_cast<std::uint32_t>(k);
         }
-        if (!ranks.order(keys, listed, from))  // two at one gap (a lattice), or many partners
-          std::sort(from, from + listed, [&](std::uint32_t a, std::uint32_t b) {  // the keys are distinct
-            return PartnerOrder::before(keys[a], keys[b], [&](std::uint32_t j) { return grains.id[j]; });
-          });
+        ranks.order(keys, listed, from, [&](std::uint32_t j) { return grains.id[j]; });
         permute_slots(i, from, u);
       }
       put_group_history(G, u, me);
