@@ -70,16 +70,20 @@ bool RunLoop::steady_enough() {
   return true;
 }
 
-// Ended contacts go to the log when either end lies in the scene's band.
+// Ended contacts go to the log when either end lies in the scene's band:
+// after every step, so that the step's few rows pass through buffers that
+// stay in the cache. (Drained at thermo rows only, the contacts of a
+// thousand steps grew fresh vectors that cost 8000 page faults and their
+// copies in 3000 steps of the features bench: bench/README.md, session 27.)
 void RunLoop::drain_contacts() {
   if (!contacts_ || sim_.ended_contacts.empty()) return;
-  std::vector<ContactEnd> in_band;
+  in_band_.clear();
   for (const ContactEnd& c : sim_.ended_contacts) {
     const bool begin_in = c.begin_height >= scene_.contacts_zmin && c.begin_height <= scene_.contacts_zmax;
     const bool end_in = c.end_height >= scene_.contacts_zmin && c.end_height <= scene_.contacts_zmax;
-    if (begin_in || end_in) in_band.push_back(c);
+    if (begin_in || end_in) in_band_.push_back(c);
   }
-  contacts_->append(in_band);
+  contacts_->append(in_band_);
   sim_.ended_contacts.clear();
 }
 
@@ -211,10 +215,8 @@ RunOutcome RunLoop::run() {
                            !checkpoint_due(next, now).empty() || progress_due(now) ||
                            (thermo && (end_step() < 0 || steady_));
     sim_.advance(thermo || dump, dump ? &virial : nullptr, !looked_at);
-    if (thermo) {  // (after a fused step too: it measured this one)
-      drain_contacts();
-      write_observables();
-    }
+    drain_contacts();
+    if (thermo) write_observables();  // (after a fused step too: it measured this one)
     if (sim_.ahead()) continue;  // nothing below may look at this state
     if (dump) write_frame(virial);
     if (end_step() < 0 && thermo && settle_finished(sim_, scene_, kinetic_energy(sim_.grains).total())) {

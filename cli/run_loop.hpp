@@ -59,6 +59,7 @@ class RunLoop {
   std::ostream& log_;
   std::unique_ptr<H5mdWriter> dump_;
   std::unique_ptr<ContactLogWriter> contacts_;
+  std::vector<ContactEnd> in_band_;  // drain_contacts(): kept between steps, so that a drain allocates nothing
   std::unique_ptr<SteadyWatch> steady_;
   double wall_start_ = 0, wall_last_progress_ = 0, wall_last_checkpoint_ = 0;
   double loop_seconds_ = 0;
