@@ -35,11 +35,12 @@ count_atoms() {
 }
 
 # The law both codes run (SPEC 3 at A = 0), from the environment, else the
-# paper's values: KN, KT, GAMMA_N, GAMMA_T, MU, DT, SKIN, G (the angle is
+# paper's values: KN, KT, GAMMA_N, GAMMA_T, MU, DT, SKIN, G, and SKIN_AUTO
+# (plugflow's neighbour.skin_auto: true, its default; LAMMPS keeps SKIN) (the angle is
 # each function's argument). law_of_scene puts a plugflow scene's there.
 law_defaults() {
   KN=${KN:-200000.0} KT=${KT:-57142.857142857145} GAMMA_N=${GAMMA_N:-50.0} GAMMA_T=${GAMMA_T:-0.0}
-  MU=${MU:-0.5} DT=${DT:-1e-4} SKIN=${SKIN:-0.1} G=${G:-1.0}
+  MU=${MU:-0.5} DT=${DT:-1e-4} SKIN=${SKIN:-0.1} G=${G:-1.0} SKIN_AUTO=${SKIN_AUTO:-true}
 }
 
 # law_of_scene SCENE.toml: sets KN ... G and SCENE_ANGLE from a plugflow
@@ -71,6 +72,10 @@ for name, value in [("KN", kn), ("KT", get("contact", "kt", kn * 2.0 / 7.0)),
                     ("SKIN", get("neighbour", "skin", 0.1)), ("G", get("gravity", "g", 1.0)),
                     ("SCENE_ANGLE", get("gravity", "angle_deg", 22.0))]:
     print(f"{name}={value!r}")
+skin_auto = scene.get("neighbour", {}).get("skin_auto", True)
+if not isinstance(skin_auto, bool):
+    sys.exit(f"{path}: neighbour.skin_auto = {skin_auto!r}: wanted true or false")
+print(f"SKIN_AUTO={'true' if skin_auto else 'false'}")
 PY
   ) || exit 2
   local line name
@@ -123,6 +128,7 @@ mu = $MU
 A = 0.0
 [neighbour]
 skin = $SKIN
+skin_auto = $SKIN_AUTO
 [run]
 dt = $DT
 steps = $2

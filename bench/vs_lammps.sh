@@ -20,7 +20,10 @@
 # 2: LAMMPS has no such law); from a data file, the paper's: kn 2e5, kt 2/7
 # kn, gamma_n 50, gamma_t 0, mu 0.5, dt 1e-4, skin 0.1, g 1, 24 degrees.
 # KN, KT, GAMMA_N, GAMMA_T, MU, DT, SKIN, G and ANGLE in the environment
-# override either (GAMMA_T=25: both damped). LAMMPS: dampflag 0 when
+# override either (GAMMA_T=25: both damped). plugflow's list skin follows
+# its lists' life from SKIN (neighbour.skin_auto, its default; LAMMPS keeps
+# SKIN, and the table says where plugflow's ended); SKIN_AUTO=false fixes
+# it at SKIN as well. LAMMPS: dampflag 0 when
 # gamma_t = 0, else 1; neighbor SKIN bin, rebuilt when needed, checked every
 # step; frozen type 2 (fix freeze; no base-base pairs), nve/sphere, gravity
 # G along (sin, 0, -cos), newton on, comm_modify vel yes; plugflow writes no
@@ -81,6 +84,8 @@ for p in $(seq "$pairs"); do
     t1=$(now)
     wall[plugflow_$threads]+=" $(calc "$t1 - $t0")"
     loop[plugflow_$threads]+=" $(sed -n 's/^done: [0-9]* steps in \([^ ]*\) s,.*/\1/p' "$work/pf/log.txt")"
+    pf_skin=$(sed -n 's/^done: .*; list skin \([^ ]*\) .*/\1/p' "$work/pf/log.txt")
+    pf_skin=${pf_skin:-$SKIN}
     # The last observables row (at step STEPS) in full precision.
     ke_pf[$threads]=$(/usr/bin/python3 -c "
 import h5py
@@ -108,6 +113,7 @@ mkdir -p "$root/bench/results"
   echo "# 1 thread / 1 rank pinned to cpu $pin_cpu (PIN_CPU)"
   echo "# LAMMPS $(lmp -h | sed -n 's/.*Simulator - //p' | head -1), $(mpirun --version 2>&1 | head -1)"
   echo "# state: $state ($total grains, $mobile mobile), $steps steps from it, theta = $angle, A = 0, kn = $KN, kt = $KT, gamma_n = $GAMMA_N, gamma_t = $GAMMA_T, mu = $MU, dt = $DT, skin $SKIN, g = $G"
+  echo "# list skin: LAMMPS $SKIN throughout; plugflow from $SKIN, neighbour.skin_auto = $SKIN_AUTO, at the end $pf_skin"
   echo "# alternating runs (plugflow 1, lammps 1, plugflow 2, lammps 2) x $pairs; medians; grain-steps/s = mobile grains x steps / loop time"
   printf "%-9s %7s %10s %14s %10s %14s %10s\n" code threads "loop s" "(min-max)" "wall s" "grain-steps/s" "ns/g-step"
   declare -A rate_of

@@ -100,6 +100,9 @@ int drive(Simulation& sim, const Scene& scene, const std::string& scene_toml, co
        << " grain-steps/s, " << sim.list.builds() << " neighbour builds, energy budget residual "
        << obs.budget_residual << " (work done by gravity " << obs.work_gravity << "); " << seconds
        << " s with the step-0 output and the end-of-run checkpoint";
+  if (sim.settings.skin != sim.settings.base_skin)  // (neighbour.skin_auto)
+    done << "; list skin " << sim.settings.skin << " (the scene's " << sim.settings.base_skin
+         << ", widened as the lists lived short)";
   const std::string memory = "memory: " + memory_census(sim).line(sim.grains.size());
   if (block_times_on()) log << block_times_table();  // bench/block_times.sh
   std::cerr << done.str() << "\n" << memory << "\n";

@@ -34,6 +34,7 @@ struct Scene {
   double skin = 0.1;
   int sort_every = 10;
   bool follow_flow = true;  // the list lives while grains move with the mean flow (FlowReference)
+  bool skin_auto = true;    // the skin follows the list's life, from `skin` up (SimulationSettings::adapt_skin)
   // [run]
   double dt = 1e-4;
   std::int64_t steps = 0;  // flow steps after the tilt

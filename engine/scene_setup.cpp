@@ -10,6 +10,8 @@ SimulationSettings settings_for(const Scene& scene) {
   s.gravity_g = scene.g;
   s.angle_deg = scene.angle_deg;
   s.skin = scene.skin;
+  s.base_skin = scene.skin;
+  s.adapt_skin = scene.skin_auto;
   s.sort_every_builds = scene.sort_every;
   s.list_follows_flow = scene.follow_flow;
   s.log_contacts = scene.contacts_log;

@@ -33,7 +33,23 @@ ForceRequest Simulation::request(bool advance_history, bool measure, std::vector
   return r;
 }
 
+void Simulation::choose_skin(std::int64_t lived) {
+  const SimulationSettings& s = settings;
+  double skin = s.skin;
+  if (lived < s.kShortList) skin *= s.kSkinStep;
+  else if (lived > s.kLongList) skin /= s.kSkinStep;
+  // Never so wide that a pair could meet twice across the periodic box
+  // (the scene's minimum-image check with the largest grain), nor below
+  // the scene's skin.
+  const double diameter = grains.size() ? 2.0 * *std::max_element(grains.radius.begin(), grains.radius.end()) : 1.0;
+  const double room = 0.5 * std::min(box.lx, box.ly) - diameter - interaction_reach() - 1e-9;
+  skin = std::min({skin, s.kMaxSkinFactor * s.base_skin, room});
+  settings.skin = std::max(skin, s.base_skin);
+}
+
 void Simulation::rebuild() {
+  // A list that lived (not the first of a run) tells the next one's skin.
+  if (settings.adapt_skin && list.flow.drifts > 0) choose_skin(list.flow.drifts);
   // Below the memory regime (the store that writes its records in place) a
   // build takes its transient tables in memory the last build freed, kept
   // resident: about 3 ms a build less on a 23000-grain chute, for a few MB

@@ -29,7 +29,21 @@ struct SimulationSettings {
   double gravity_g = 1.0;
   double angle_deg = 22.0;       // tilt once the pile has settled
   std::int64_t tilt_step = 0;    // gravity is along -z before this step
-  double skin = 0.1;
+  double skin = 0.1;  // the list's (with adapt_skin: the one it was built with)
+  // The skin follows how long the lists live, in steps: a list that lived
+  // fewer than kShortList steps gives the next a skin kSkinStep times
+  // larger (up to kMaxSkinFactor x base_skin, and the minimum image), one
+  // that lived more than kLongList steps one kSkinStep times smaller (down
+  // to base_skin). A build costs some 20 to 30 steps, and a larger skin
+  // costs a step little (pass 1 skips the rows it adds by their
+  // clearances): in a fast flow whose lists live 90 steps, a skin of 0.3
+  // instead of 0.1 made the run 10% faster (bench/README.md, session 27).
+  // Decided by step counts alone, so the same on any thread count and
+  // across a restart (the checkpoint holds the skin).
+  bool adapt_skin = false;
+  double base_skin = 0.1;
+  static constexpr std::int64_t kShortList = 200, kLongList = 1000;
+  static constexpr double kSkinStep = 1.25, kMaxSkinFactor = 4.0;
   int sort_every_builds = 10;    // cell-sort the store every this many list builds (and lane-balance it at every build); 0: never
   double runaway_overlap = 0.25; // fraction of the smaller diameter that stops the run
   bool log_contacts = false;
@@ -143,6 +157,9 @@ class Simulation {
 
  private:
   void rebuild();
+  // With settings.adapt_skin: the next list's skin, from how many steps the
+  // list it replaces lived (SimulationSettings::adapt_skin).
+  void choose_skin(std::int64_t lived);
   bool ahead_ = false;
   bool measured_ahead_ = false;  // with ahead_: the store holds this step's x, v, w (a measuring step)
   bool ahead_expired_ = false;  // with ahead_: the drift took the list past its bounds, rebuild first

@@ -49,6 +49,12 @@ void serialize(Archive& ar, SimulationSettings& s) {
   ar(s.dt, s.gravity_g, s.angle_deg, s.tilt_step, s.skin, s.sort_every_builds, s.runaway_overlap, s.log_contacts,
      s.cohesive_contacts);
   if (archive_version >= 3) ar(s.list_follows_flow);
+  if (archive_version >= 4) {
+    ar(s.adapt_skin, s.base_skin);
+  } else {  // (the skin was the scene's, fixed)
+    s.adapt_skin = false;
+    s.base_skin = s.skin;
+  }
 }
 template <class Archive>
 void serialize(Archive& ar, EnergyBudget& b) {

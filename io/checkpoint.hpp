@@ -15,7 +15,7 @@
 
 namespace plugflow {
 
-inline constexpr std::uint32_t kCheckpointFormatVersion = 3;  // 2: settings.cohesive_contacts; 3: the list's mean flow and slot order
+inline constexpr std::uint32_t kCheckpointFormatVersion = 4;  // 2: settings.cohesive_contacts; 3: the list's mean flow and slot order; 4: the adapted skin's settings
 // Version 2 files (the builds before the list followed the mean flow) are
 // read too: the run resumes with the plain skin bound until its next build.
 inline constexpr std::uint32_t kOldestReadableCheckpointVersion = 2;

@@ -64,6 +64,7 @@ const std::vector<KeyDef>& key_defs() {
       {"neighbour", "skin", [](Scene& s) -> Ref { return &s.skin; }},
       {"neighbour", "sort_every", [](Scene& s) -> Ref { return &s.sort_every; }},
       {"neighbour", "follow_flow", [](Scene& s) -> Ref { return &s.follow_flow; }},
+      {"neighbour", "skin_auto", [](Scene& s) -> Ref { return &s.skin_auto; }},
       {"run", "dt", [](Scene& s) -> Ref { return &s.dt; }},
       {"run", "steps", [](Scene& s) -> Ref { return &s.steps; }},
       {"run", "threads", [](Scene& s) -> Ref { return &s.threads; }},

@@ -22,51 +22,6 @@ using namespace plugflow::testing;
 
 namespace {
 
-// Pairs within reach (touching, or in the cohesive well) that the list does
-// not hold, by brute force over all pairs and periodic images.
-std::size_t missed_pairs(const Simulation& sim) {
-  const GrainStore& g = sim.grains;
-  const NeighbourList& list = sim.list;
-  std::set<std::pair<std::size_t, std::size_t>> listed;
-  for (std::size_t i = 0; i < g.size(); ++i)
-    for (std::size_t k = 0; k < list.count[i]; ++k) listed.insert({i, list.neighbour[list.slot(i, k)]});
-  std::size_t missed = 0;
-  const double reach = sim.interaction_reach();
-  for (std::size_t i = 0; i < g.size(); ++i) {
-    if (g.frozen[i]) continue;
-    for (std::size_t j = 0; j < g.size(); ++j) {
-      if (j == i) continue;
-      const double dx = sim.box.image_x(g.x[i] - g.x[j]), dy = sim.box.image_y(g.y[i] - g.y[j]),
-                   dz = g.z[i] - g.z[j];
-      const double range = g.radius[i] + g.radius[j] + reach;
-      if (dx * dx + dy * dy + dz * dz < range * range && !listed.count({i, j})) ++missed;
-    }
-  }
-  return missed;
-}
-
-// A dense gas in a periodic box of 8 x 4 (x, y) and 8 d high, without
-// gravity: grains on a jittered lattice of spacing 1.1 with the velocity
-// profile u(z) (along x) plus random velocities of `noise` d/tau. Soft
-// grains, so that they collide often but never overlap much.
-Simulation sheared_gas(double (*u)(double), double noise, double cohesion_A) {
-  Simulation sim = empty_simulation(8.8, 4.4);
-  sim.params.kn = 2e4;
-  sim.params.kt = 2e4 * 2.0 / 7.0;
-  sim.params.cohesion_A = cohesion_A;
-  std::mt19937_64 random(11);
-  std::uniform_real_distribution<double> jitter(-0.04, 0.04), v(-1.0, 1.0);
-  std::int64_t id = 1;
-  for (int ix = 0; ix < 8; ++ix)
-    for (int iy = 0; iy < 4; ++iy)
-      for (int iz = 0; iz < 8; ++iz) {
-        const double z = 0.6 + 1.1 * iz + jitter(random);
-        add_grain(sim, id++, 0.55 + 1.1 * ix + jitter(random), 0.55 + 1.1 * iy + jitter(random), z,
-                  u(z) + noise * v(random), noise * v(random), noise * v(random));
-      }
-  return sim;
-}
-
 double shear(double z) { return 1.5 * (z - 4.0); }            // 1.5 / tau: the top moves 12 d/tau past the bottom
 double slabs(double z) { return z < 4.4 ? -3.0 : 3.0; }       // two slabs sliding past each other: no smooth profile
 double plug(double z) { return 5.0 + 0.0 * z; }               // everything moving together
@@ -294,13 +249,7 @@ TEST_CASE("flow reference: where the flow has no smooth profile the plain bound 
 }
 
 TEST_CASE("flow reference: 1 and 2 threads, and a restart after a reorder, give bitwise the same run") {
-  auto state = [](const Simulation& sim) {
-    std::vector<double> s;
-    const GrainStore& g = sim.grains;
-    for (std::size_t i = 0; i < g.size(); ++i)
-      for (double v : {g.x[i], g.y[i], g.z[i], g.vx[i], g.vy[i], g.vz[i], g.wx[i], g.wy[i], g.wz[i]}) s.push_back(v);
-    return s;
-  };
+  const auto state = kinematic_state;
   const std::size_t threshold = parallel_threshold();
   parallel_threshold() = 0;
   auto straight = [&](int threads) {

@@ -300,6 +300,8 @@ TEST_CASE("restart: a checkpoint of the previous format (version 2) resumes as t
   CHECK(at6000.slot_order.empty());
   CHECK(at6000.flow.vx.empty());
   CHECK(at6000.settings.list_follows_flow);  // the default: from the next build on
+  CHECK_FALSE(at6000.settings.adapt_skin);     // format 4's: the skin stays the scene's
+  CHECK(at6000.settings.base_skin == at6000.settings.skin);
   const ContactParams params = parse_scene(at6000.scene_toml, "v2 checkpoint", dir).scene.contact;
   auto by_id = [](const GrainStore& g) {
     std::map<std::int64_t, std::vector<double>> s;

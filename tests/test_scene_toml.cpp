@@ -80,6 +80,7 @@ void check_same(const Scene& a, const Scene& b) {
   CHECK(a.skin == b.skin);
   CHECK(a.sort_every == b.sort_every);
   CHECK(a.follow_flow == b.follow_flow);
+  CHECK(a.skin_auto == b.skin_auto);
   CHECK(a.dt == b.dt);
   CHECK(a.steps == b.steps);
   CHECK(a.threads == b.threads);
@@ -134,6 +135,7 @@ cutoff = 2.0
 skin = 0.2
 sort_every = 5
 follow_flow = false
+skin_auto = false
 [run]
 dt = 5e-5
 steps = 1e6
@@ -181,6 +183,7 @@ TEST_CASE("scene: a full scene parses into the right fields") {
   CHECK(s.skin == 0.2);
   CHECK(s.sort_every == 5);
   CHECK(s.follow_flow == false);
+  CHECK(s.skin_auto == false);
   CHECK(s.dt == 5e-5);
   CHECK(s.steps == 1000000);
   CHECK(s.threads == 4);
@@ -207,8 +210,9 @@ TEST_CASE("scene: defaults are filled in and listed") {
   expect.pile_count = 100;
   check_same(r.scene, expect);
   CHECK(r.scene.contact.kt == plugflow::ContactParams{}.kt);
-  CHECK(r.defaulted.size() == 43);  // every key but pile.count
+  CHECK(r.defaulted.size() == 44);  // every key but pile.count
   CHECK(has(r.defaulted, "neighbour.follow_flow = true"));
+  CHECK(has(r.defaulted, "neighbour.skin_auto = true"));
   CHECK(has(r.defaulted, "run.sample_time = 20.0"));
   CHECK(has(r.defaulted, "steady.window = 20.0"));
   CHECK(has(r.defaulted, "steady.blocks = 10"));
@@ -260,6 +264,7 @@ TEST_CASE("scene: scene_to_toml round trips to an identical Scene") {
     s.skin = 0.15;
     s.sort_every = 0;
     s.follow_flow = false;
+    s.skin_auto = false;
     s.dt = 1e-4;
     s.steps = 123456789012;
     s.threads = 3;
