@@ -11,8 +11,8 @@
 #include <algorithm>
 #include <vector>
 
-#include "engine/parallel.hpp"
 #include "cli_runner.hpp"
+#include "engine/parallel.hpp"
 #include "io/checkpoint.hpp"
 #include "sim_fixtures.hpp"
 
