@@ -151,3 +151,46 @@ TEST_CASE("skin: a widening run misses no pair, and is bitwise the same on 1 and
   omp_set_num_threads(omp_get_num_procs());
   parallel_threshold() = threshold;
 }
+
+TEST_CASE("skin: a widening cohesive gas misses no pair in the well") {
+  // The cohesive reach (ell = 0.01) lies inside every skin the rule gives;
+  // brute force counts the pairs within R_i + R_j + reach.
+  Simulation sim = sheared_gas([](double) { return 0.0; }, 4.0, 0.8);
+  sim.settings.adapt_skin = true;
+  sim.setup();
+  std::size_t missed = 0;
+  for (int k = 1; k <= 600; ++k) {
+    sim.advance(false, nullptr, k % 5 != 0);
+    if (k % 5 == 0) missed += missed_pairs(sim);
+  }
+  CHECK(sim.settings.skin > 0.1);
+  CHECK(missed == 0);
+}
+
+TEST_CASE("skin: a pair that meets while the skin widens collides as with the skin fixed, to the last bit") {
+  // Two grains head-on at 10 d/tau each (their lists live 50 steps at skin
+  // 0.1, so every build widens the skin), from gaps that put their meeting
+  // in each stage of the widening. Far from the box's edges (no wrap), a
+  // run whose lists hold every pair in time is the same arithmetic whatever
+  // its skin: a list built narrower than the bound it is checked against
+  // would meet the pair late.
+  int differ = 0;
+  for (int c = 0; c < 24; ++c) {
+    const double gap = 0.3 + 0.05 * c;
+    auto run = [&](bool adapt) {
+      Simulation sim = empty_simulation(20.0, 4.4);
+      sim.settings.list_follows_flow = false;
+      sim.settings.adapt_skin = adapt;
+      add_grain(sim, 1, 9.5 - 0.5 * gap, 2.2, 1.0, 10.0, 0.0, 0.0);
+      add_grain(sim, 2, 10.5 + 0.5 * gap, 2.2, 1.0, -10.0, 0.0, 0.0);
+      sim.setup();
+      for (int k = 0; k < 1000; ++k) sim.advance();
+      return sim;
+    };
+    const Simulation adapted = run(true), fixed = run(false);
+    REQUIRE(adapted.grains.vx[index_of(adapted.grains, 1)] < 0.0);  // they met and bounced
+    if (kinematic_state(adapted) != kinematic_state(fixed)) ++differ;
+    if (c == 23) CHECK(adapted.settings.skin > 0.3);
+  }
+  CHECK(differ == 0);
+}
