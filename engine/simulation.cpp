@@ -43,7 +43,8 @@ void Simulation::choose_skin(std::int64_t lived) {
   // the scene's skin.
   const double diameter = grains.size() ? 2.0 * *std::max_element(grains.radius.begin(), grains.radius.end()) : 1.0;
   const double room = 0.5 * std::min(box.lx, box.ly) - diameter - interaction_reach() - 1e-9;
-  skin = std::min({skin, s.kMaxSkinFactor * s.base_skin, room});
+  const double most = grains.size() >= records_in_place_from() ? s.kMaxSkinFactorLarge : s.kMaxSkinFactor;
+  skin = std::min({skin, most * s.base_skin, room});
   settings.skin = std::max(skin, s.base_skin);
 }
 

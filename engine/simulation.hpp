@@ -39,11 +39,13 @@ struct SimulationSettings {
   // clearances): in a fast flow whose lists live 90 steps, a skin of 0.3
   // instead of 0.1 made the run 10% faster (bench/README.md, session 27).
   // Decided by step counts alone, so the same on any thread count and
-  // across a restart (the checkpoint holds the skin).
+  // across a restart (the checkpoint holds the skin). In the memory regime
+  // (records_in_place_from) up to kMaxSkinFactorLarge only: a list at
+  // 3 x the skin held 5 MB more on the 125000-grain slab (66 -> 71 MB).
   bool adapt_skin = false;
   double base_skin = 0.1;
   static constexpr std::int64_t kShortList = 200, kLongList = 1000;
-  static constexpr double kSkinStep = 1.25, kMaxSkinFactor = 4.0;
+  static constexpr double kSkinStep = 1.25, kMaxSkinFactor = 4.0, kMaxSkinFactorLarge = 2.0;
   int sort_every_builds = 10;    // cell-sort the store every this many list builds (and lane-balance it at every build); 0: never
   double runaway_overlap = 0.25; // fraction of the smaller diameter that stops the run
   bool log_contacts = false;

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "cli_runner.hpp"
+#include "engine/force_loop.hpp"
 #include "engine/parallel.hpp"
 #include "io/checkpoint.hpp"
 #include "sim_fixtures.hpp"
@@ -66,6 +67,21 @@ TEST_CASE("skin: lists that live under 200 steps widen it by 1.25 a build, up to
   const std::vector<double> fixed_skins = skins_of(fixed, 1500);
   CHECK(fixed_skins.size() > 2 * skins.size());
   for (double s : fixed_skins) CHECK(s == 0.1);
+}
+
+TEST_CASE("skin: in the memory regime, up to 2 x the scene's only") {
+  // The store that writes its records in place (records_in_place_from,
+  // 80000 grains; here set to 0 for the line): a wider list is memory.
+  const std::size_t in_place_from = records_in_place_from();
+  set_records_in_place_from(0);
+  Simulation sim = drifting_line(10.0, 4.4, 0.1, 0.1);
+  sim.setup();
+  const std::vector<double> skins = skins_of(sim, 1500);
+  set_records_in_place_from(in_place_from);
+  REQUIRE(skins.size() > 5);
+  CHECK(skins[1] == 0.1 * 1.25);
+  CHECK(skins.back() == 0.2);
+  CHECK(*std::max_element(skins.begin(), skins.end()) == 0.2);
 }
 
 TEST_CASE("skin: never wider than the periodic box allows") {
