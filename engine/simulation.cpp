@@ -39,10 +39,10 @@ void Simulation::choose_skin(std::int64_t lived) {
   if (lived < s.kShortList) skin *= s.kSkinStep;
   else if (lived > s.kLongList) skin /= s.kSkinStep;
   // Never so wide that a pair could meet twice across the periodic box
-  // (the scene's minimum-image check with the largest grain), nor below
+  // (the scene's minimum-image check: the list's cell, the largest
+  // diameter plus the reach plus the skin, within half the box), nor below
   // the scene's skin.
-  const double diameter = grains.size() ? 2.0 * *std::max_element(grains.radius.begin(), grains.radius.end()) : 1.0;
-  const double room = 0.5 * std::min(box.lx, box.ly) - diameter - interaction_reach() - 1e-9;
+  const double room = 0.5 * std::min(box.lx, box.ly) - NeighbourList::cell_size(grains, interaction_reach(), 0.0) - 1e-9;
   const double most = grains.size() >= records_in_place_from() ? s.kMaxSkinFactorLarge : s.kMaxSkinFactor;
   skin = std::min({skin, most * s.base_skin, room});
   settings.skin = std::max(skin, s.base_skin);
