@@ -241,7 +241,7 @@ int CellGrid::neighbour_cells(int cx, int cy, int cz, int out[27]) const {
 }
 
 void NeighbourList::build(const GrainStore& grains, const Box& box, double reach, double skin,
-                          const ContactTable& history) {
+                          ContactTable history) {
   free_slots();
   Found found;
   {
@@ -254,7 +254,7 @@ void NeighbourList::build(const GrainStore& grains, const Box& box, double reach
 }
 
 void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
-                                   const ContactTable& history) {
+                                   ContactTable history) {
   const std::size_t n = grains.size();
   free_slots();
   Found found;
@@ -402,7 +402,7 @@ void NeighbourList::search(const GrainStore& grains, const Box& box, const CellG
 
 void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, Found& found,
                                      const std::vector<std::size_t>& old_of, const std::vector<std::uint32_t>& new_of,
-                                     const ContactTable& history) {
+                                     ContactTable& history) {
   const std::size_t n = grains.size();
   const double max_radius = n ? *std::max_element(grains.radius.begin(), grains.radius.end()) : 0.5;
 
@@ -546,6 +546,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   each(put_flags);
   take_blocks();
   each(put_values);
+  history = ContactTable{};  // its values are in the slots: freed before the flow's per-grain arrays are sized
   AlignedVector<std::uint32_t>().swap(reader_first);  // (found when the kernel first needs them: find_readers)
   AlignedVector<std::uint32_t>().swap(reader_last);
   ++builds_;

@@ -99,8 +99,12 @@ class NeighbourList {
 
 
   // reach: largest separation beyond touching at which a pair interacts.
+  // `history` (the contacts the list carries over) is taken by value and
+  // freed as soon as its values are in the slots, before the build sizes
+  // anything more: at 56 B per contact it is the build's largest transient
+  // (std::move it in; bench/README.md, session 28).
   void build(const GrainStore& grains, const Box& box, double reach, double skin,
-             const ContactTable& history);
+             ContactTable history);
   // The same, after putting the grains in lane-balance order: the kernel
   // runs a group of 8 grains as deep as its grain with the most slots, and
   // its full contact arithmetic as far as its grain whose slots in reach
@@ -110,7 +114,7 @@ class NeighbourList {
   // most first (ties keep their order; GrainStore::permute). One neighbour
   // search serves both.
   void build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
-                      const ContactTable& history);
+                      ContactTable history);
   static constexpr std::size_t kBalanceWindow = 256;
   // Puts each grain's slots smallest gap first now, as a build would
   // order them, without searching for new neighbours: a list that
@@ -201,10 +205,11 @@ class NeighbourList {
   void search(const GrainStore& grains, const Box& box, const CellGrid& grid, double reach, double skin,
               std::vector<std::uint32_t>* in_reach, Found& found);
   // old_of[i]: grain i's store index at the search (empty: the same);
-  // new_of: the inverse. Frees `found` once the partners are in.
+  // new_of: the inverse. Frees `found` once the partners are in, and
+  // `history` once its values are.
   void lay_out_and_fill(const GrainStore& grains, const Box& box, Found& found,
                         const std::vector<std::size_t>& old_of, const std::vector<std::uint32_t>& new_of,
-                        const ContactTable& history);
+                        ContactTable& history);
 
   // Grain i's slot k takes what its slot from[k] held, in every per-slot
   // field but the history (reorder, restore_order); `u` holds the

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numbers>
 #include <sstream>
+#include <utility>
 
 #include "engine/huge_page_arena.hpp"
 #include "engine/integrator.hpp"
@@ -60,7 +61,7 @@ void Simulation::rebuild() {
   records.release();        // (the store is up to date: Simulation::advance wrote them back)
   const FlowReference previous_flow = list.flow.take_profile();  // A is fitted from it after the build
   {
-    const ContactTable history = list.extract_history(grains);
+    ContactTable history = list.extract_history(grains);
     const std::size_t n = grains.size();
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
     for (std::size_t i = 0; i < n; ++i) {
@@ -71,11 +72,11 @@ void Simulation::rebuild() {
     if (settings.sort_every_builds > 0) {
       if (list.builds() % settings.sort_every_builds == 0)
         grains.permute(cell_sort_order(grains, box, NeighbourList::cell_size(grains, interaction_reach(), settings.skin)));
-      list.build_balanced(grains, box, interaction_reach(), settings.skin, history);
+      list.build_balanced(grains, box, interaction_reach(), settings.skin, std::move(history));
     } else {
-      list.build(grains, box, interaction_reach(), settings.skin, history);
+      list.build(grains, box, interaction_reach(), settings.skin, std::move(history));
     }
-  }  // the history table (56 B per contact) is freed before the build positions are set: not at the build's peak
+  }  // (the build freed the history table, 56 B per contact, once its values were in the slots)
   grains.x_built = grains.x;
   grains.y_built = grains.y;
   grains.z_built = grains.z;
@@ -125,7 +126,7 @@ void Simulation::initial_virial(std::size_t first, std::size_t count, std::vecto
   compute_forces(grains, list, box, params, r);
 }
 
-void Simulation::restore_list(const ContactTable& history, const FlowReference& flow,
+void Simulation::restore_list(ContactTable history, const FlowReference& flow,
                               const std::vector<std::uint32_t>& slot_order) {
   // The list is rebuilt around the positions of the last build, so it and the
   // rebuild schedule are exactly what the uninterrupted run had.
@@ -135,7 +136,7 @@ void Simulation::restore_list(const ContactTable& history, const FlowReference& 
   grains.z = grains.z_built;
   const std::int64_t builds = list.builds();
   list.track_begins = settings.log_contacts;
-  list.build(grains, box, interaction_reach(), settings.skin, history);
+  list.build(grains, box, interaction_reach(), settings.skin, std::move(history));
   list.set_builds(builds);
   list.restore_order(slot_order);
   const double pair_reach = list.flow.pair_reach;  // this build's: a format-2 checkpoint has none

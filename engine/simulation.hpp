@@ -117,7 +117,7 @@ class Simulation {
   // Rebuilds the list from saved state without evaluating forces (resume):
   // around x_built, with the saved history, mean flow and slot order
   // (NeighbourList::slot_order; empty: as built).
-  void restore_list(const ContactTable& history, const FlowReference& flow,
+  void restore_list(ContactTable history, const FlowReference& flow,
                     const std::vector<std::uint32_t>& slot_order);
   // One velocity-Verlet step; measure = also potential energies and contacts.
   // drift_next: also take the next step's opening half kick and drift in
