@@ -636,6 +636,38 @@ class Kernel {
     nwx = live ? fma(in.kick_i, tx, wx) : wx, nwy = live ? fma(in.kick_i, ty, wy) : wy;
     nwz = live ? fma(in.kick_i, tz, wz) : wz;
   }
+  // Grains i0 .. i0 + 7 all frozen (the rough base: a build sorts them
+  // first in the store, and lane balance puts them at the end of their
+  // windows, so most of them fill whole groups).
+  bool all_frozen(std::size_t i0) const {
+    std::uint64_t bytes;
+    std::memcpy(&bytes, g_.frozen.data() + i0, sizeof bytes);
+    return ((bytes | (bytes >> 1) | (bytes >> 2) | (bytes >> 3) | (bytes >> 4) | (bytes >> 5) | (bytes >> 6) |
+             (bytes >> 7)) & 0x0101010101010101ull) == 0x0101010101010101ull;
+  }
+  // A fused step's group of 8 frozen grains: what the whole path gives
+  // them, bit for bit, without it. They list no partners, get no force,
+  // kick or drift (their next records are their records), add +0 to every
+  // work, and leave their positions exactly as built (dx = 0); only their
+  // offset from the list's mean flow is measured, as for every grain
+  // (FlowReference: V need not vanish at the base). A frozen group cost a
+  // mobile one's per-grain part: 1.4 us a step for the 256 frozen grains
+  // of chute_5000's first block (bench/README.md, session 28).
+  void frozen_group(std::size_t G, std::size_t i0, LaneTally& t, const RecordsOut& out) const {
+    const std::size_t at = simd8::kRecord * i0, to = simd8::kRecord * (i0 - out.first);
+    constexpr std::size_t bytes = simd8::kRecord * simd8::kLanes * sizeof(double);
+    std::memcpy(out.pos + to, rec_.pos3.data() + at, bytes);
+    std::memcpy(out.vel + to, rec_.vel3.data() + at, bytes);
+    std::memcpy(out.rot + to, rec_.rot3.data() + at, bytes);
+    const BuildReference& built = rec_.built[G];
+    const V ux = simd8::load_widened(built.vx), uy = simd8::load_widened(built.vy), uz = simd8::load_widened(built.vz);
+    const V ax = simd8::load_widened(built.ax), ay = simd8::load_widened(built.ay), az = simd8::load_widened(built.az);
+    const V zero{};
+    t.max_shift_off_sq = simd8::max(
+        t.max_shift_off_sq, FlowReference::off_sq(zero, zero, zero, ux, uy, uz, ax, ay, az, shift_cv_, shift_ca_));
+    t.max_drift_off_sq = simd8::max(
+        t.max_drift_off_sq, FlowReference::off_sq(zero, zero, zero, ux, uy, uz, ax, ay, az, req_.dt, step_ca_));
+  }
   M live_lanes(std::size_t i0, std::size_t valid) const {
     M live{};
     if (valid == simd8::kLanes) live = simd8::widen(simd8::load8(g_.frozen.data() + i0)) == 0;
@@ -668,6 +700,8 @@ class Kernel {
     const std::size_t n = g.size();
     const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, n - i0);
     const double dt = req_.dt;
+    if constexpr (kFused && !kMeasure && !kVirial)
+      if (valid == simd8::kLanes && all_frozen(i0)) return frozen_group(G, i0, t, out);
     const auto normal = normal_;
     const auto tangential = tangential_;
     const double* __restrict prad = g.radius.data();

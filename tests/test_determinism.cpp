@@ -306,6 +306,85 @@ TEST_CASE("determinism: the fused step's records written in place give bitwise t
   }
 }
 
+// A fused step runs a group of 8 frozen grains on a path of its own
+// (Kernel::frozen_group): their records copied to the next step's, their
+// offset from the list's mean flow measured, nothing else. Two scenes:
+//   - rows of grains sliding at 4 d / tau past a row of frozen posts in
+//     each layer, none touching: the mean flow at the posts' height is
+//     most of 4, and the posts stray from it the furthest, so their offsets
+//     decide when the list expires (24 posts: whole groups, none on the
+//     whole path; without their offsets the list would live 7 x longer);
+//   - a pile sliding at 4 without gravity through posts frozen among its
+//     grains (every 10th), carrying the pile's velocity (which the
+//     contacts must see), colliding with them.
+// A build puts frozen grains first in the store, so they fill whole
+// groups. A fused run (only its last step plain) must be bitwise the run
+// of plain steps, which take every grain the whole way, with the same list
+// builds.
+TEST_CASE("determinism: the fused step's frozen groups give bitwise the run of plain steps") {
+  auto rows_past_posts = [] {
+    Simulation sim = empty_simulation(12.0, 12.0);
+    std::int64_t id = 1;
+    for (int layer = 0; layer < 3; ++layer)
+      for (int row = 0; row < 8; ++row) {  // 1.5 d apart: 7 rows of 6 that slide, then a row of 8 posts
+        const bool posts = row == 7;
+        for (int k = 0; k < (posts ? 8 : 6); ++k)
+          add_grain(sim, id++, posts ? 0.75 + 1.5 * k : 0.5 + 2.0 * k, 0.75 + 1.5 * row, 1.0 + 2.0 * layer,
+                    posts ? 0.0 : 4.0, 0.0, 0.0, posts);
+      }
+    return sim;
+  };
+  auto pile_through_posts = [] {
+    Simulation sim = falling_pile(1500, 0.0, 12.0);
+    sim.settings.gravity_g = 0.0;  // the pile keeps its speed
+    GrainStore& g = sim.grains;
+    std::mt19937_64 random(5);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (std::size_t i = 0; i < g.size(); ++i) {
+      g.frozen[i] = g.id[i] % 10 == 0 ? 1 : 0;
+      g.vx[i] = 4.0 + 0.05 * u(random);
+      g.vy[i] = 0.05 * u(random);
+      g.vz[i] = 0.05 * u(random);
+    }
+    return sim;
+  };
+  auto run = [](Simulation sim, bool posts_only, int threads, bool fused, std::int64_t& builds) {
+    omp_set_num_threads(threads);
+    const std::size_t threshold = parallel_threshold();
+    parallel_threshold() = 0;
+    sim.settings.skin = 0.3;  // wide: the list may outlive the plain bound while the flow bound holds
+    sim.setup();
+    const GrainStore& g = sim.grains;
+    std::size_t frozen_groups = 0;  // whole groups of frozen grains: the path runs
+    for (std::size_t i0 = 0; i0 + 8 <= g.size(); i0 += 8)
+      frozen_groups +=
+          std::all_of(g.frozen.begin() + i0, g.frozen.begin() + i0 + 8, [](std::uint8_t f) { return f != 0; });
+    if (posts_only) CHECK(frozen_groups == 3);  // every post: no frozen lane takes the whole path
+    else CHECK(frozen_groups >= 16);
+    for (std::int64_t k = 1; k <= 1500; ++k) sim.advance(k == 1500, nullptr, fused && k < 1500);
+    builds = sim.list.builds();
+    std::vector<double> s = final_state(sim);
+    omp_set_num_threads(omp_get_num_procs());
+    parallel_threshold() = threshold;
+    return s;
+  };
+  for (bool posts_only : {true, false}) {
+    CAPTURE(posts_only);
+    const Simulation scene = posts_only ? rows_past_posts() : pile_through_posts();
+    std::int64_t plain_builds = 0;
+    const std::vector<double> plain = run(scene, posts_only, 1, false, plain_builds);
+    CHECK(plain_builds >= 3);  // rows past posts: a build every 429 steps, when the posts' offsets use up the skin
+    for (int threads : {1, 2}) {
+      CAPTURE(threads);
+      std::int64_t builds = 0;
+      const std::vector<double> fused = run(scene, posts_only, threads, true, builds);
+      CHECK(builds == plain_builds);
+      REQUIRE(fused.size() == plain.size());
+      CHECK(std::equal(fused.begin(), fused.end(), plain.begin()));
+    }
+  }
+}
+
 // A thermo row alone no longer takes a plain step: the fused step measures
 // and leaves this step's x, v and w in the store for observe()
 // (Simulation::advance, the run loop). Its row must be the row a plain
