@@ -638,7 +638,9 @@ class Kernel {
   }
   // Grains i0 .. i0 + 7 all frozen (the rough base: a build sorts them
   // first in the store, and lane balance puts them at the end of their
-  // windows, so most of them fill whole groups).
+  // windows, so most of them fill whole groups). The 8 flag bytes at once,
+  // without a branch: the shifts bring any set bit of a byte down to the
+  // byte's lowest, and each lowest bit must then be set.
   bool all_frozen(std::size_t i0) const {
     std::uint64_t bytes;
     std::memcpy(&bytes, g_.frozen.data() + i0, sizeof bytes);
