@@ -636,19 +636,10 @@ class Kernel {
     nwx = live ? fma(in.kick_i, tx, wx) : wx, nwy = live ? fma(in.kick_i, ty, wy) : wy;
     nwz = live ? fma(in.kick_i, tz, wz) : wz;
   }
-  // Grains i0 .. i0 + 7 all frozen (the rough base: a build sorts them
-  // first in the store, and lane balance puts them at the end of their
-  // windows, so most of them fill whole groups). The 8 flag bytes at once,
-  // without a branch: the shifts bring any set bit of a byte down to the
-  // byte's lowest, and each lowest bit must then be set.
-  bool all_frozen(std::size_t i0) const {
-    std::uint64_t bytes;
-    std::memcpy(&bytes, g_.frozen.data() + i0, sizeof bytes);
-    return ((bytes | (bytes >> 1) | (bytes >> 2) | (bytes >> 3) | (bytes >> 4) | (bytes >> 5) | (bytes >> 6) |
-             (bytes >> 7)) & 0x0101010101010101ull) == 0x0101010101010101ull;
-  }
-  // A fused step's group of 8 frozen grains: what the whole path gives
-  // them, bit for bit, without it. They list no partners, get no force,
+  // A fused step's group of 8 frozen grains (the rough base: a build sorts
+  // frozen grains first in the store, and lane balance puts them at the end
+  // of their windows, so most of them fill whole groups): what the whole
+  // path gives them, bit for bit, without it. They list no partners, get no force,
   // kick or drift (their next records are their records), add +0 to every
   // work, and leave their positions exactly as built (dx = 0); only their
   // offset from the list's mean flow is measured, as for every grain
@@ -661,14 +652,19 @@ class Kernel {
     std::memcpy(out.pos + to, rec_.pos3.data() + at, bytes);
     std::memcpy(out.vel + to, rec_.vel3.data() + at, bytes);
     std::memcpy(out.rot + to, rec_.rot3.data() + at, bytes);
-    const BuildReference& built = rec_.built[G];
+    const V zero{};
+    flow_offsets(rec_.built[G], zero, zero, zero, zero, zero, zero, t);
+  }
+  // A group's offsets from the list's mean flow (FlowReference; frozen
+  // grains too: they stay where they were built, and V need not vanish
+  // there): its displacement since the build (d) and over this step (m).
+  void flow_offsets(const BuildReference& built, V dx, V dy, V dz, V mx, V my, V mz, LaneTally& t) const {
     const V ux = simd8::load_widened(built.vx), uy = simd8::load_widened(built.vy), uz = simd8::load_widened(built.vz);
     const V ax = simd8::load_widened(built.ax), ay = simd8::load_widened(built.ay), az = simd8::load_widened(built.az);
-    const V zero{};
     t.max_shift_off_sq = simd8::max(
-        t.max_shift_off_sq, FlowReference::off_sq(zero, zero, zero, ux, uy, uz, ax, ay, az, shift_cv_, shift_ca_));
+        t.max_shift_off_sq, FlowReference::off_sq(dx, dy, dz, ux, uy, uz, ax, ay, az, shift_cv_, shift_ca_));
     t.max_drift_off_sq = simd8::max(
-        t.max_drift_off_sq, FlowReference::off_sq(zero, zero, zero, ux, uy, uz, ax, ay, az, req_.dt, step_ca_));
+        t.max_drift_off_sq, FlowReference::off_sq(mx, my, mz, ux, uy, uz, ax, ay, az, req_.dt, step_ca_));
   }
   M live_lanes(std::size_t i0, std::size_t valid) const {
     M live{};
@@ -703,7 +699,7 @@ class Kernel {
     const std::size_t i0 = G * simd8::kLanes, valid = std::min<std::size_t>(simd8::kLanes, n - i0);
     const double dt = req_.dt;
     if constexpr (kFused && !kMeasure && !kVirial)
-      if (valid == simd8::kLanes && all_frozen(i0)) return frozen_group(G, i0, t, out);
+      if (valid == simd8::kLanes && !simd8::any(live_lanes(i0, valid))) return frozen_group(G, i0, t, out);
     const auto normal = normal_;
     const auto tangential = tangential_;
     const double* __restrict prad = g.radius.data();
@@ -1067,16 +1063,7 @@ class Kernel {
         if (simd8::any(beyond_skin(dx, dy, dz, req_.skin))) t.beyond_skin = true;
         const V mx = x1 - xi, my = y1 - yi, mz = z1 - zi;  // exact: x1 and xi are close
         t.max_drift_sq = simd8::max(t.max_drift_sq, mx * mx + my * my + mz * mz);
-        // Against the list's mean flow (FlowReference; frozen grains too:
-        // they stay where they were built, and V need not vanish there).
-        const V ux = simd8::load_widened(built.vx), uy = simd8::load_widened(built.vy),
-                uz = simd8::load_widened(built.vz);
-        const V ax = simd8::load_widened(built.ax), ay = simd8::load_widened(built.ay),
-                az = simd8::load_widened(built.az);
-        t.max_shift_off_sq = simd8::max(
-            t.max_shift_off_sq, FlowReference::off_sq(dx, dy, dz, ux, uy, uz, ax, ay, az, shift_cv_, shift_ca_));
-        t.max_drift_off_sq = simd8::max(
-            t.max_drift_off_sq, FlowReference::off_sq(mx, my, mz, ux, uy, uz, ax, ay, az, dt, step_ca_));
+        flow_offsets(built, dx, dy, dz, mx, my, mz, t);
       }
     }
     if constexpr (kVirial) {
