@@ -314,6 +314,12 @@ TEST_CASE("determinism: the fused step's records written in place give bitwise t
 //     most of 4, and the posts stray from it the furthest, so their offsets
 //     decide when the list expires (24 posts: whole groups, none on the
 //     whole path; without their offsets the list would live 7 x longer);
+//   - the same with the last row of each layer moved to 0.9 d of the
+//     posts, 8 grains between them, so that they hit them. The posts'
+//     offset over each step (0.85 of 4 dt) is then what bounds how fast a
+//     slider's gap to a post may close (NeighbourList::travel, the rows'
+//     clearances): the sliders' own (0.15 of 4 dt) would let a slider's
+//     row sleep through its collision;
 //   - a pile sliding at 4 without gravity through posts frozen among its
 //     grains (every 10th), carrying the pile's velocity (which the
 //     contacts must see), colliding with them.
@@ -322,14 +328,19 @@ TEST_CASE("determinism: the fused step's records written in place give bitwise t
 // of plain steps, which take every grain the whole way, with the same list
 // builds.
 TEST_CASE("determinism: the fused step's frozen groups give bitwise the run of plain steps") {
-  auto rows_past_posts = [] {
+  enum class Scene { rows_past_posts, rows_into_posts, pile_through_posts };
+  auto rows_and_posts = [](bool into_posts) {
     Simulation sim = empty_simulation(12.0, 12.0);
     std::int64_t id = 1;
     for (int layer = 0; layer < 3; ++layer)
       for (int row = 0; row < 8; ++row) {  // 1.5 d apart: 7 rows of 6 that slide, then a row of 8 posts
-        const bool posts = row == 7;
-        for (int k = 0; k < (posts ? 8 : 6); ++k)
-          add_grain(sim, id++, posts ? 0.75 + 1.5 * k : 0.5 + 2.0 * k, 0.75 + 1.5 * row, 1.0 + 2.0 * layer,
+        // hits: 8 grains midway between the posts, 0.9 d from their row (8, so
+        // that these grains, which alone list partners, fill whole groups:
+        // lane balance puts them first, the posts after them)
+        const bool posts = row == 7, hits = into_posts && row == 6;
+        const double y = 0.75 + 1.5 * row + (hits ? 0.6 : 0.0);
+        for (int k = 0; k < (posts || hits ? 8 : 6); ++k)
+          add_grain(sim, id++, posts ? 0.75 + 1.5 * k : hits ? 1.5 * k : 0.5 + 2.0 * k, y, 1.0 + 2.0 * layer,
                     posts ? 0.0 : 4.0, 0.0, 0.0, posts);
       }
     return sim;
@@ -348,7 +359,8 @@ TEST_CASE("determinism: the fused step's frozen groups give bitwise the run of p
     }
     return sim;
   };
-  auto run = [](Simulation sim, bool posts_only, int threads, bool fused, std::int64_t& builds) {
+  auto run = [](Simulation sim, bool posts_only, int threads, bool fused, std::int64_t& builds,
+                std::int64_t& post_contacts) {
     omp_set_num_threads(threads);
     const std::size_t threshold = parallel_threshold();
     parallel_threshold() = 0;
@@ -361,24 +373,33 @@ TEST_CASE("determinism: the fused step's frozen groups give bitwise the run of p
           std::all_of(g.frozen.begin() + i0, g.frozen.begin() + i0 + 8, [](std::uint8_t f) { return f != 0; });
     if (posts_only) CHECK(frozen_groups == 3);  // every post: no frozen lane takes the whole path
     else CHECK(frozen_groups >= 16);
-    for (std::int64_t k = 1; k <= 1500; ++k) sim.advance(k == 1500, nullptr, fused && k < 1500);
+    post_contacts = 0;  // steps with some contact (in the rows, only a slider and a post can touch)
+    for (std::int64_t k = 1; k <= 1500; ++k) {
+      sim.advance(k == 1500, nullptr, fused && k < 1500);
+      post_contacts += sim.last_tally.max_overlap > 0.0;
+    }
     builds = sim.list.builds();
     std::vector<double> s = final_state(sim);
     omp_set_num_threads(omp_get_num_procs());
     parallel_threshold() = threshold;
     return s;
   };
-  for (bool posts_only : {true, false}) {
-    CAPTURE(posts_only);
-    const Simulation scene = posts_only ? rows_past_posts() : pile_through_posts();
-    std::int64_t plain_builds = 0;
-    const std::vector<double> plain = run(scene, posts_only, 1, false, plain_builds);
+  for (Scene which : {Scene::rows_past_posts, Scene::rows_into_posts, Scene::pile_through_posts}) {
+    CAPTURE(static_cast<int>(which));
+    const bool posts_only = which != Scene::pile_through_posts;
+    const Simulation scene =
+        posts_only ? rows_and_posts(which == Scene::rows_into_posts) : pile_through_posts();
+    std::int64_t plain_builds = 0, plain_contacts = 0;
+    const std::vector<double> plain = run(scene, posts_only, 1, false, plain_builds, plain_contacts);
     CHECK(plain_builds >= 3);  // rows past posts: a build every 429 steps, when the posts' offsets use up the skin
+    if (which == Scene::rows_past_posts) CHECK(plain_contacts == 0);
+    else CHECK(plain_contacts > 0);
     for (int threads : {1, 2}) {
       CAPTURE(threads);
-      std::int64_t builds = 0;
-      const std::vector<double> fused = run(scene, posts_only, threads, true, builds);
+      std::int64_t builds = 0, contacts = 0;
+      const std::vector<double> fused = run(scene, posts_only, threads, true, builds, contacts);
       CHECK(builds == plain_builds);
+      CHECK(contacts == plain_contacts);
       REQUIRE(fused.size() == plain.size());
       CHECK(std::equal(fused.begin(), fused.end(), plain.begin()));
     }
