@@ -79,8 +79,10 @@ struct FlowReference {
   // grain is within `max_off` of cv V(z0) + ca A(z0): since the build, cv =
   // t and ca = t^2 / 2; over one step from t to t + dt, cv = dt and ca =
   // ((t + dt)^2 - t^2) / 2. With margins for the round-off of computing it.
-  double spread(double max_off, double cv, double ca) const {
-    return (2.0 * max_off + (cv * slope + ca * slope_a) * pair_reach + 0x1p-22 * (cv * speed + ca * speed_a)) *
+  double spread(double max_off, double cv, double ca) const { return spread(max_off, max_off, cv, ca); }
+  // The same for the pairs of a grain within off_i and one within off_j.
+  double spread(double off_i, double off_j, double cv, double ca) const {
+    return ((off_i + off_j) + (cv * slope + ca * slope_a) * pair_reach + 0x1p-22 * (cv * speed + ca * speed_a)) *
                (1.0 + 1e-9) +
            1e-10;
   }

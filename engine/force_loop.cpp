@@ -97,7 +97,7 @@ struct PeriodicAxis {
 };
 
 constexpr std::uint64_t kHeldInEveryByte = NeighbourList::kHeldInEveryByte;
-constexpr std::size_t kBlockGroups = 32;  // groups per block: the unit of work of a thread and of the tallies (32: a share moves by 256 grains)
+constexpr std::size_t kBlockGroups = NeighbourList::kBlockGroups;  // groups per block: the unit of work of a thread and of the tallies (32: a share moves by 256 grains)
 
 // The force kernel. Each group of 8 consecutive grains runs as one
 // simd8::V per quantity, one lane per grain; lane l walks the slots of its
@@ -187,8 +187,10 @@ class Kernel {
       if (scratch_.ended.size() < blocks) scratch_.ended.resize(blocks);
       for (std::size_t b = 0; b < blocks; ++b) scratch_.ended[b].clear();
     }
-    if (req_.moved < 0.0) list_.forget_clearances();
-    else list_.travel += 2.0 * req_.moved;  // a pair's gap shrinks by at most both grains' moves
+    if (req_.moved < 0.0 || list_.travel.size() != blocks) list_.forget_clearances();
+    else
+      for (double& travel : list_.travel) travel += 2.0 * req_.moved;  // a pair's gap shrinks by at most both grains' moves
+    if (kFused && list_.partner_blocks_begin.size() != blocks + 1) list_.find_partner_blocks();  // (once per build)
     const std::size_t deepest = std::max<std::size_t>(1, list_.max_depth());
     // The records hold the state when nothing but the kernel's fused drift
     // has moved the grains since it wrote them (ForceRequest::moved >= 0);
@@ -390,10 +392,25 @@ class Kernel {
     for (const EnergyTally& p : scratch_.partial) total.add(p);
     // Each listed pair's separation shrank by at most the drift of both
     // grains (the margin: the drift's own round-off, far below it), or by
-    // the bound against the mean flow (FlowReference), whichever is less.
+    // the bound against the mean flow (FlowReference), whichever is less:
+    // for the rows of block b, the largest drift (and offset) of b's grains
+    // and of its partner blocks' (NeighbourList::partner_blocks), so that
+    // a calm block's rows stay clear longer however fast the surface
+    // moves: 2 to 11% fewer rows looked at, 1 to 2% faster on 1 thread
+    // (bench/README.md, session 29).
     if constexpr (kFused) {
-      list_.travel +=
-          std::min(2.0 * total.max_drift * (1.0 + 1e-12), list_.flow.spread(total.max_drift_off, req_.dt, step_ca_));
+      const std::uint32_t* begin = list_.partner_blocks_begin.data();
+      const std::uint32_t* partner = list_.partner_blocks.data();
+      for (std::size_t b = 0; b < blocks; ++b) {
+        const EnergyTally& own = scratch_.partial[b];
+        double drift = 0.0, off = 0.0;  // the partner blocks' largest
+        for (std::uint32_t c = begin[b]; c < begin[b + 1]; ++c) {
+          drift = std::max(drift, scratch_.partial[partner[c]].max_drift);
+          off = std::max(off, scratch_.partial[partner[c]].max_drift_off);
+        }
+        list_.travel[b] += std::min((own.max_drift + drift) * (1.0 + 1e-12),
+                                    list_.flow.spread(own.max_drift_off, off, req_.dt, step_ca_));
+      }
       ++list_.flow.drifts;
     }
     if (req_.ended)
@@ -740,7 +757,7 @@ class Kernel {
     // elsewhere only a cohesive contact that left the reach can end.
     std::size_t full = 0;
     const PeriodicAxis along_x(box_.lx), along_y(box_.ly);
-    const double travel = list.travel;
+    const double travel = list.travel[G / kBlockGroups];
     double* __restrict clear_until = list.clear_until.data() + base / simd8::kLanes;  // this group's rows
     std::uint32_t* __restrict history_row = list.history_row.data() + base / simd8::kLanes;
     for (std::size_t k = 0; k < deep; ++k) {

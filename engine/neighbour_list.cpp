@@ -549,6 +549,8 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   history = ContactTable{};  // its values are in the slots: freed before the flow's per-grain arrays are sized
   AlignedVector<std::uint32_t>().swap(reader_first);  // (found when the kernel first needs them: find_readers)
   AlignedVector<std::uint32_t>().swap(reader_last);
+  std::vector<std::uint32_t>().swap(partner_blocks_begin);  // (likewise: find_partner_blocks)
+  std::vector<std::uint32_t>().swap(partner_blocks);
   ++builds_;
   reordered_ = false;
 }
@@ -569,6 +571,24 @@ void NeighbourList::find_readers() {
   }
   readers_ahead = 0;
   for (std::size_t G = 0; G < group_count; ++G) readers_ahead = std::max<std::size_t>(readers_ahead, reader_last[G] - G);
+}
+
+void NeighbourList::find_partner_blocks() {
+  const std::size_t n = count.size(), block_count = blocks(), block_grains = kBlockGroups * kGroupSize;
+  partner_blocks_begin.assign(block_count + 1, 0);
+  partner_blocks.clear();
+  std::vector<std::uint32_t> seen(block_count, ~std::uint32_t{0});  // the last block that named each
+  // Serial, as find_readers: one pass over the slots, once a build.
+  for (std::size_t b = 0; b < block_count; ++b) {
+    for (std::size_t i = b * block_grains; i < std::min(n, (b + 1) * block_grains); ++i)
+      for (std::size_t k = 0; k < count[i]; ++k) {
+        const std::size_t c = neighbour[slot(i, k)] / block_grains;
+        if (seen[c] == b) continue;
+        seen[c] = static_cast<std::uint32_t>(b);
+        partner_blocks.push_back(static_cast<std::uint32_t>(c));
+      }
+    partner_blocks_begin[b + 1] = static_cast<std::uint32_t>(partner_blocks.size());
+  }
 }
 
 std::size_t NeighbourList::slot_count() const {

@@ -164,6 +164,19 @@ class NeighbourList {
   std::size_t readers_ahead = 0;  // the largest reader_last[G] - G
   void find_readers();
 
+  // The force kernel's blocks (kBlockGroups groups, its unit of work and
+  // of its tallies) whose grains each block's grains list, the block
+  // itself among them if it lists one of its own: those of block b are
+  // partner_blocks[partner_blocks_begin[b] .. partner_blocks_begin[b + 1]).
+  // A pair's gap shrinks by at most the drifts of its two grains, so a
+  // block's rows need only its own largest drift and its partner blocks'
+  // (travel, below). A build clears them; the kernel finds them when it
+  // first needs them (empty: not found).
+  static constexpr std::size_t kBlockGroups = 32;
+  std::size_t blocks() const { return (groups() + kBlockGroups - 1) / kBlockGroups; }
+  std::vector<std::uint32_t> partner_blocks_begin, partner_blocks;
+  void find_partner_blocks();
+
   std::int64_t builds() const { return builds_; }
   void set_builds(std::int64_t n) { builds_ = n; }
   std::size_t groups() const { return group_offset.empty() ? 0 : group_offset.size() - 1; }
@@ -234,25 +247,27 @@ class NeighbourList {
   std::size_t max_depth_ = 0;
 
  public:
-  // Rows the force kernel need not look at (ForceRequest::moved): `travel`
-  // bounds how much the separation of any listed pair has shrunk since the
-  // rows' clearances were taken (per drift the kernel took, the lesser of
-  // twice the largest drift of a grain and FlowReference's bound against
-  // the mean flow, summed); row r (the slots r * kGroupSize ..
-  // r * kGroupSize + 7, the k-th of 8 grains) can have no lane touching or
-  // in reach, nor history, while travel < clear_until[r]: its last look
-  // found every lane's gap beyond the reach larger than clear_until[r]
-  // minus the travel then. A build and an evaluation after unknown motion
-  // forget them all.
+  // Rows the force kernel need not look at (ForceRequest::moved):
+  // travel[b] bounds how much the separation of any pair listed by a grain
+  // of block b has shrunk since the rows' clearances were taken (per drift
+  // the kernel took, the lesser of the largest drift of a grain of b plus
+  // that of its partner blocks, and FlowReference's bound against the mean
+  // flow from the same two blocks' offsets, summed; twice the largest
+  // drift of any grain after a step that is not fused); row r (the slots
+  // r * kGroupSize .. r * kGroupSize + 7, the k-th of 8 grains, of block b)
+  // can have no lane touching or in reach, nor history, while travel[b] <
+  // clear_until[r]: its last look found every lane's gap beyond the reach
+  // larger than clear_until[r] minus travel[b] then. A build and an
+  // evaluation after unknown motion forget them all.
   AlignedVector<double> clear_until;  // per row
-  double travel = 0.0;
+  AlignedVector<double> travel;       // per block
   // The mean flow the list's validity and its rows' clearances are
   // measured against (FlowReference): V = 0 after a build, until the
   // caller fits it (Simulation::rebuild) or restores it (a restart).
   FlowReference flow;
   void forget_clearances() {
     clear_until.assign(neighbour.size() / kGroupSize, -1.0);
-    travel = 0.0;
+    travel.assign(blocks(), 0.0);
   }
 };
 

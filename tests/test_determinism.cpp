@@ -178,6 +178,61 @@ TEST_CASE("determinism: skipping the slot rows that cannot touch changes nothing
   }
 }
 
+// The rows' clearances are measured per block of the kernel (256 grains):
+// a block's travel adds its own grains' largest drift to that of the blocks
+// its grains list (NeighbourList::partner_blocks). Four layers at rest (the
+// first block) under four layers coming down at 2 d / tau (the second):
+// the resting block's own drift is zero, so only its partner block's tells
+// its rows that the gap is closing. A run that skips rows by their
+// clearance must be bitwise the run that looks at every row every step.
+TEST_CASE("determinism: a block at rest looks again at its rows when its partner block closes in") {
+  auto run = [](bool skipping, int threads, std::int64_t* skipped, std::int64_t* touching_steps) {
+    const std::size_t threshold = parallel_threshold();
+    parallel_threshold() = 0;
+    omp_set_num_threads(threads);
+    Simulation sim = empty_simulation(8.4, 8.4);
+    sim.settings.skin = 0.6;  // one list for the whole run (drifts up to 0.2 d): a build would look at every row again
+    sim.settings.list_follows_flow = false;
+    std::int64_t id = 1;
+    for (int layer = 0; layer < 8; ++layer)  // 64 grains a layer, 1.05 d apart; the gap between the two halves 0.1 d
+      for (int a = 0; a < 8; ++a)
+        for (int b = 0; b < 8; ++b) {
+          const bool falling = layer >= 4;
+          add_grain(sim, id++, 0.5 + 1.05 * a, 0.5 + 1.05 * b, 1.0 + 1.05 * layer + (falling ? 0.05 : 0.0), 0.0, 0.0,
+                    falling ? -2.0 : 0.0);
+        }
+    sim.setup();
+    const GrainStore& g = sim.grains;
+    REQUIRE(g.size() == 512);
+    for (std::size_t i = 0; i < g.size(); ++i) REQUIRE((g.vz[i] < 0.0) == (i >= 256));  // the two blocks
+    *skipped = 0;
+    *touching_steps = 0;
+    for (int k = 0; k < 1000; ++k) {
+      if (!skipping) sim.list.forget_clearances();
+      sim.advance(false, nullptr, k < 999);
+      *skipped += sim.last_tally.rows_skipped;
+      *touching_steps += sim.last_tally.max_overlap > 0.0;
+    }
+    CHECK(sim.list.builds() == 1);
+    omp_set_num_threads(omp_get_num_procs());
+    parallel_threshold() = threshold;
+    return final_state(sim);
+  };
+  std::int64_t none = 0, looked_touching = 0;
+  const std::vector<double> every_row = run(false, 1, &none, &looked_touching);
+  CHECK(none == 0);
+  CHECK(looked_touching > 20);  // the halves met (after about 500 steps: a collision lasts about 50)
+  for (int threads : {1, 2}) {
+    CAPTURE(threads);
+    std::int64_t skipped = 0, touching = 0;
+    const std::vector<double> skipping = run(true, threads, &skipped, &touching);
+    CHECK(skipped > 1000 * 8);  // the resting layers' rows among themselves, and theirs across until the halves near
+    CHECK(touching == looked_touching);
+    REQUIRE(skipping.size() == every_row.size());
+    CHECK(std::equal(skipping.begin(), skipping.end(), every_row.begin()));
+  }
+}
+
 TEST_CASE("determinism: the fused next-step kick and drift give bitwise the same run as separate ones") {
   for (bool polydisperse : {false, true}) {
     for (double cohesion : {0.0, 0.8}) {
