@@ -181,7 +181,7 @@ class Kernel {
   EnergyTally run() {
     const std::size_t n = g_.size();
     const std::size_t groups = list_.groups();
-    const std::size_t blocks = (groups + kBlockGroups - 1) / kBlockGroups;
+    const std::size_t blocks = list_.blocks();  // (NeighbourList::kBlockGroups groups each)
     scratch_.partial.assign(blocks, EnergyTally{});
     if (req_.ended) {
       if (scratch_.ended.size() < blocks) scratch_.ended.resize(blocks);
