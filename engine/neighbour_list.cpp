@@ -634,10 +634,16 @@ std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& bo
   CellGrid grid;
   grid.build(grains, box, cell_size);
   const std::size_t n = grains.size();
+  const std::uint64_t layer = static_cast<std::uint64_t>(grid.nx) * static_cast<std::uint64_t>(grid.ny);
+  const std::uint64_t slices = static_cast<std::uint64_t>(grid.nz) * kSortSlicesPerCell;
   std::vector<std::uint64_t> key(n);
   for (std::size_t i = 0; i < n; ++i) {
+    // The grid's cell, its layer cut into kSortSlicesPerCell slices by height.
     const std::uint64_t cell = static_cast<std::uint64_t>(grid.cell_of(grains.x[i], grains.y[i], grains.z[i]));
-    key[i] = (grains.frozen[i] ? 0ULL : (1ULL << 40)) + cell;
+    const double height = (grains.z[i] - grid.z_min) / grid.size_z * kSortSlicesPerCell;
+    const std::uint64_t slice = static_cast<std::uint64_t>(  // (the grid's top cell takes what lies above it)
+        height > 0.0 ? std::min(height, static_cast<double>(slices - 1)) : 0.0);
+    key[i] = (grains.frozen[i] ? 0ULL : (1ULL << 62)) + slice * layer + cell % layer;
   }
   std::vector<std::size_t> order(n);
   std::iota(order.begin(), order.end(), 0);

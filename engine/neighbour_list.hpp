@@ -298,7 +298,19 @@ void NeighbourList::for_each_held(const GrainStore& grains, std::size_t first, s
   }
 }
 
-// Order that groups frozen grains first, then mobile grains by cell, ties by id.
+// The store's order: frozen grains first, then mobile grains by cell, ties
+// by id. The cells are the list's grid cut into kSortSlicesPerCell slices
+// by height: slices first, then y, then x. So a block of 256 consecutive
+// grains (a lane-balance window, and a thread's unit of work) is a thin
+// layer of the pile across the whole base (0.2 to 0.6 d on the benches'
+// chutes), the groups that follow each other read nearly the same
+// partners, and the threads' contiguous shares meet at one plane. With
+// the grid's own cells (one slice each) a block is a strip of a layer as
+// thick as the reach; whole runs took 1.03 to 1.34 times as long (chutes of
+// 5000 to 125000 grains, 1 and 2 threads), mostly in the passes that gather
+// the partners' records (bench/README.md, session 30). The results do not
+// depend on the order (force_loop.hpp).
+inline constexpr std::uint64_t kSortSlicesPerCell = 32;
 std::vector<std::size_t> cell_sort_order(const GrainStore& grains, const Box& box, double cell_size);
 
 }  // namespace plugflow

@@ -227,6 +227,46 @@ TEST_CASE("neighbour list keeps contact history across a rebuild and a re-sort")
   CHECK(rebuilt.slot_count() == list.slot_count());
 }
 
+TEST_CASE("store order: frozen grains first, then thin slices by height, each by cell, ties by id") {
+  // 3000 grains in a 12 x 12 x 12 box: the grid's cells are about 1.3 tall,
+  // so the grid's own order (a layer of cells at a time) puts grains up to
+  // 1.3 apart in height out of order within a layer; the store's slices
+  // are 1/32 of a cell.
+  const Box box{12.0, 12.0};
+  GrainStore g = random_grains(3000, box, 12.0, 4);
+  const double cell = 2.0 * 0.6 + 0.0 + 0.1;
+  const std::vector<std::size_t> order = cell_sort_order(g, box, cell);
+  std::vector<bool> seen(g.size(), false);
+  for (std::size_t k : order) seen.at(k) = true;
+  CHECK(std::count(seen.begin(), seen.end(), true) == static_cast<long>(g.size()));  // a permutation
+  CellGrid grid;
+  grid.build(g, box, cell);
+  const double slice = grid.size_z / static_cast<double>(kSortSlicesPerCell);
+  std::size_t frozen = 0;
+  while (frozen < order.size() && g.frozen[order[frozen]]) ++frozen;
+  CHECK(frozen == static_cast<std::size_t>(std::count(g.frozen.begin(), g.frozen.end(), true)));
+  double highest = -1e300, most_out_of_order = 0.0;
+  for (std::size_t k = frozen; k < order.size(); ++k) {
+    const std::size_t i = order[k];
+    REQUIRE(!g.frozen[i]);
+    most_out_of_order = std::max(most_out_of_order, highest - g.z[i]);
+    highest = std::max(highest, g.z[i]);
+  }
+  // Within a slice the order is by cell, so a grain may lie below the
+  // highest before it by less than a slice, never more (and the slices are
+  // thin: the grid's cells would allow a whole cell).
+  CHECK(most_out_of_order < slice);
+  CHECK(most_out_of_order < grid.size_z / 8.0);
+  CHECK(most_out_of_order > 0.0);  // (and it does: not a plain sort by height)
+  // Ties (the same slice and cell) go by id.
+  auto key = [&](std::size_t i) {
+    const int c = grid.cell_of(g.x[i], g.y[i], g.z[i]);
+    return std::make_pair(static_cast<long>((g.z[i] - grid.z_min) / slice), c % (grid.nx * grid.ny));
+  };
+  for (std::size_t k = frozen + 1; k < order.size(); ++k)
+    if (key(order[k - 1]) == key(order[k])) CHECK(g.id[order[k - 1]] < g.id[order[k]]);
+}
+
 TEST_CASE("lane balance: a permutation within windows, most touching neighbours first, shallower groups") {
   // A dense random packing (overlapping grains): touching counts vary a lot.
   const Box box{12.0, 12.0};
