@@ -13,9 +13,12 @@
 # about 10, 43, 92) and 125000 in 40 x 30: a thin slab flows slower and
 # rebuilds its neighbour list less often, so cost per grain-step also
 # changes with H, not only with N.
-# Each run takes GRAIN_STEPS / N steps from the state (default 6e7 mobile
+# Each run takes GRAIN_STEPS / N steps from the state (default 1.5e8 mobile
 # grain-steps, so every size does the same work), A = 0, theta 24, no dump,
-# checkpoint or contact log; REPS runs per size and thread count (default
+# checkpoint or contact log, a thermo row every THERMO steps (default 1000,
+# the same for every size: rows every tenth of a run put one every 50 steps
+# on the largest, each a plain step there, and cost it 10%; session 30);
+# REPS runs per size and thread count (default
 # 3), interleaved; median and min-max of ns per mobile grain-step over the
 # time loop (plugflow's "done: N steps in T s": the stepping loop, without the step-0
 # output and the end-of-run checkpoint, as LAMMPS's "Loop time" leaves out its setup).
@@ -26,7 +29,8 @@ plugflow=${PLUGFLOW:-$root/build/plugflow}
 # shellcheck source=bench/common.sh
 source "$root/bench/common.sh"
 states=${STATES:-/tmp/plugflow_bench_states}
-grain_steps=${1:-6e7}
+grain_steps=${1:-1.5e8}
+thermo=${THERMO:-1000}
 reps=${2:-3}
 shape=${3:-wide}
 sizes=(5000 20000 42000 125000)
@@ -41,7 +45,7 @@ for n in "${sizes[@]}"; do
   total_of[$n]=$(count_atoms "$data")
   mobile_of[$n]=$(count_atoms "$data" 1)
   steps_of[$n]=$(awk -v g="$grain_steps" -v m="${mobile_of[$n]}" 'BEGIN{s = int(g / m / 100 + 0.5) * 100; print (s < 100 ? 100 : s)}')
-  plugflow_scene "$data" "${steps_of[$n]}" "$(( steps_of[$n] / 10 ))" > "$work/scene_$n.toml"
+  plugflow_scene "$data" "${steps_of[$n]}" "$thermo" > "$work/scene_$n.toml"
 done
 for r in $(seq "$reps"); do
   for n in "${sizes[@]}"; do
@@ -63,7 +67,7 @@ mkdir -p "$root/bench/results"
 out="$root/bench/results/scaling_$shape.txt"
 {
   machine
-  echo "# plugflow alone, A = 0, theta 24, dt 1e-4, skin 0.1, from bench/make_chute_state.sh states; $grain_steps mobile grain-steps per run, $reps runs each, interleaved"
+  echo "# plugflow alone, A = 0, theta 24, dt 1e-4, skin 0.1, from bench/make_chute_state.sh states; $grain_steps mobile grain-steps per run, a thermo row every $thermo steps, $reps runs each, interleaved"
   if [[ $shape == wide ]]; then echo "# wide: the same H = 100 slab at every N, boxes 10 x 5, 20 x 10, 20 x 20, 40 x 30"
   else echo "# cut: 40 x 10 box, pile cut to H about 10, 43, 92; 125000 in 40 x 30 (H 92)"; fi
   printf "%8s %8s %7s %8s %12s %16s %12s %10s\n" grains mobile steps threads "ns/g-step" "(min-max)" "g-steps/s" "vs first"
@@ -79,6 +83,11 @@ out="$root/bench/results/scaling_$shape.txt"
         "($(printf '%.1f-%.1f' "$(echo "${ns[${n}_$threads]}" | lo)" "$(echo "${ns[${n}_$threads]}" | hi)"))" "$(calc "1e9 / $m")" "$rel"
     done
     echo "# $threads thread(s): cost per grain-step $verdict of the ${sizes[0]}-grain value"
+    costs=$(for n in "${sizes[@]}"; do echo "${ns[${n}_$threads]}" | median; done | tr '\n' ' ')
+    mid=$(echo "$costs" | median)
+    printf "# %d thread(s): largest / smallest cost %.2f; every size within %.0f%% of the median over the sizes (%.1f ns)\n" "$threads" \
+      "$(calc "$(echo "$costs" | hi) / $(echo "$costs" | lo)")" \
+      "$(calc "100 * ((($(echo "$costs" | hi) - $mid) > ($mid - $(echo "$costs" | lo))) ? ($(echo "$costs" | hi) - $mid) : ($mid - $(echo "$costs" | lo))) / $mid")" "$mid"
   done
   for n in "${sizes[@]}"; do
     printf "# %6d grains: speed-up 2 threads / 1 thread %.2fx\n" "$n" "$(calc "$(echo "${ns[${n}_1]}" | median) / $(echo "${ns[${n}_2]}" | median)")"
