@@ -84,10 +84,9 @@ out="$root/bench/results/scaling_$shape.txt"
     done
     echo "# $threads thread(s): cost per grain-step $verdict of the ${sizes[0]}-grain value"
     costs=$(for n in "${sizes[@]}"; do echo "${ns[${n}_$threads]}" | median; done | tr '\n' ' ')
-    mid=$(echo "$costs" | median)
+    mid=$(echo "$costs" | median) most=$(echo "$costs" | hi) least=$(echo "$costs" | lo)
     printf "# %d thread(s): largest / smallest cost %.2f; every size within %.0f%% of the median over the sizes (%.1f ns)\n" "$threads" \
-      "$(calc "$(echo "$costs" | hi) / $(echo "$costs" | lo)")" \
-      "$(calc "100 * ((($(echo "$costs" | hi) - $mid) > ($mid - $(echo "$costs" | lo))) ? ($(echo "$costs" | hi) - $mid) : ($mid - $(echo "$costs" | lo))) / $mid")" "$mid"
+      "$(calc "$most / $least")" "$(calc "100 * (($most - $mid > $mid - $least) ? $most - $mid : $mid - $least) / $mid")" "$mid"
   done
   for n in "${sizes[@]}"; do
     printf "# %6d grains: speed-up 2 threads / 1 thread %.2fx\n" "$n" "$(calc "$(echo "${ns[${n}_1]}" | median) / $(echo "${ns[${n}_2]}" | median)")"
