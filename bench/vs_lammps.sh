@@ -138,6 +138,13 @@ mkdir -p "$root/bench/results"
       "$threads" "$ratio" "$best" "$(echo "$by_pair" | median)" "$(echo "$by_pair" | spread)" \
       "${ke_pf[$threads]}" "${ke_lmp[$threads]}" "$dke"
   done
+  # How far round-off has grown by the last step: LAMMPS's 1-rank and
+  # 2-rank runs sum their forces in different orders, so their final KEs
+  # differ by chaos alone; a gap to plugflow no larger than that is no
+  # difference in the physics. plugflow's are the same bit for bit.
+  [[ ${ke_pf[1]} == "${ke_pf[2]}" ]] && pf_same="the same" || pf_same="DIFFERENT"
+  printf "# final KE, 1 against 2 threads/ranks: plugflow %s; LAMMPS %+.2f%% (its two runs differ by round-off grown chaotically: the yardstick for the KE gaps above)\n" \
+    "$pf_same" "$(calc "200 * (${ke_lmp[2]} - ${ke_lmp[1]}) / (${ke_lmp[2]} + ${ke_lmp[1]})")"
   printf "# 2 vs 1 thread(s): plugflow %.2fx, LAMMPS %.2fx\n" "$(calc "${rate_of[plugflow_2]} / ${rate_of[plugflow_1]}")" \
     "$(calc "${rate_of[lammps_2]} / ${rate_of[lammps_1]}")"
 } | tee "$out"
