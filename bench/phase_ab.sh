@@ -38,6 +38,20 @@ threads=${THREADS:-2}
 far_ns=${FAR_NS:-150}
 tool="$(dirname "$plugflow")/bench/core_to_core"
 [[ -x $tool ]] || { echo "phase_ab.sh: $tool not built (tools/build builds it): it tells the phases apart" >&2; exit 2; }
+# The words of a variant: NAME=value ones first (the environment), then
+# the binary and its arguments before `run`.
+split_variant() {
+  envs=() cmd=()
+  local word
+  for word in $1; do
+    if ((${#cmd[@]} == 0)) && [[ $word =~ ^[A-Za-z_][A-Za-z0-9_]*= ]]; then envs+=("$word"); else cmd+=("$word"); fi
+  done
+}
+for v in "$@"; do
+  split_variant "$v"
+  ((${#cmd[@]} > 0)) || { echo "phase_ab.sh: variant '$v' names no binary" >&2; exit 2; }
+  [[ -x $(command -v "${cmd[0]}" || true) ]] || { echo "phase_ab.sh: variant '$v': ${cmd[0]} is not an executable" >&2; exit 2; }
+done
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 if [[ $state == *.toml ]]; then
@@ -52,25 +66,18 @@ else
   scene=$work/scene.toml
 fi
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
-# run_variant PREFIX: the loop seconds of one run ("done: N steps in T s").
-run_variant() {
-  local -a envs=() cmd=()
-  local word
-  for word in $1; do
-    if ((${#cmd[@]} == 0)) && [[ $word =~ ^[A-Za-z_][A-Za-z0-9_]*= ]]; then envs+=("$word"); else cmd+=("$word"); fi
-  done
-  ((${#cmd[@]} > 0)) || { echo "phase_ab.sh: variant '$1' names no binary" >&2; exit 2; }
-  env "${envs[@]}" "${cmd[@]}" run "$scene" -o "$work/run" --overwrite --threads "$threads" > "$work/out" 2>&1 ||
-    { echo "phase_ab.sh: variant '$1' failed:" >&2; tail -5 "$work/out" >&2; exit 1; }
-  sed -n 's/^done: [0-9]* steps in \([0-9.e+-]*\) s.*/\1/p' "$work/out"
-}
 : > "$work/rows"
 for ((r = 1; r <= rounds; ++r)); do
   ns=$("$tool" 2>/dev/null | sed -n 's/^core to core: \([0-9]*\) ns.*/\1/p')
   k=0
   for v in "$@"; do
     k=$((k + 1))
-    echo "$ns $k $(run_variant "$v")" >> "$work/rows"
+    split_variant "$v"
+    env "${envs[@]}" "${cmd[@]}" run "$scene" -o "$work/run" --overwrite --threads "$threads" > "$work/out" 2>&1 ||
+      { echo "phase_ab.sh: variant '$v' failed:" >&2; tail -5 "$work/out" >&2; exit 1; }
+    t=$(sed -n 's/^done: [0-9]* steps in \([0-9.e+-]*\) s.*/\1/p' "$work/out")
+    [[ -n $t ]] || { echo "phase_ab.sh: variant '$v' printed no 'done: N steps in T s' line:" >&2; tail -5 "$work/out" >&2; exit 1; }
+    echo "$ns $k $t" >> "$work/rows"
   done
   echo "round $r/$rounds: core to core $ns ns, $(tail -n $# "$work/rows" | awk '{printf "%s ", $3}')s" >&2
 done
