@@ -29,6 +29,22 @@ machine() {  # the machine, as '#' lines: where and when these numbers were meas
 
 calc() { awk "BEGIN { print $* }"; }  # arithmetic that takes 1e9 and 1.2e+03
 
+# need SCRIPT COMMAND...: exits with status 2, naming SCRIPT, the first
+# COMMAND not found (plugflow: the build; lmp and mpirun: Debian's lammps and
+# Open MPI, which tools/deps installs).
+need() {
+  local script=$1 c
+  shift
+  for c in "$@"; do
+    if [[ $c == "$plugflow" ]]; then
+      [[ -x $plugflow ]] || { echo "$script: $plugflow not built (run tools/build, or set PLUGFLOW=path/to/plugflow)" >&2; exit 2; }
+    elif ! command -v "$c" > /dev/null; then
+      echo "$script: $c not found (run tools/deps: it installs Debian's lammps and Open MPI)" >&2
+      exit 2
+    fi
+  done
+}
+
 # count_atoms DATA [TYPE]: atoms in a LAMMPS data file (of TYPE only, if given)
 count_atoms() {
   awk -v t="${2:-}" '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && (t == "" || $2 == t) {n++} END{print n}' "$1"

@@ -28,6 +28,7 @@ plugflow=${PLUGFLOW:-$root/build/plugflow}
 source "$root/bench/common.sh"
 states=${STATES:-/tmp/plugflow_bench_states}
 steps=${1:-2500}
+need memory.sh "$plugflow" lmp
 [[ -x /usr/bin/time ]] || { echo "memory.sh: needs /usr/bin/time (apt-get install -y time)" >&2; exit 2; }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

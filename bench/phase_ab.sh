@@ -36,6 +36,7 @@ shift 3
 [[ $rounds =~ ^[1-9][0-9]*$ ]] || { echo "phase_ab.sh: ROUNDS = '$rounds': wanted an integer > 0" >&2; exit 2; }
 threads=${THREADS:-2}
 far_ns=${FAR_NS:-150}
+need phase_ab.sh "$plugflow"
 tool="$(dirname "$plugflow")/bench/core_to_core"
 [[ -x $tool ]] || { echo "phase_ab.sh: $tool not built (tools/build builds it): it tells the phases apart" >&2; exit 2; }
 # The words of a variant: NAME=value ones first (the environment), then

@@ -46,6 +46,7 @@ plugflow=${PLUGFLOW:-$root/build/plugflow}
 # shellcheck source=bench/common.sh
 source "$root/bench/common.sh"
 state=${1:?usage: vs_lammps.sh STATE.data|RUN_DIR [STEPS] [PAIRS]}
+need vs_lammps.sh "$plugflow" lmp mpirun
 steps=${2:-20000}
 pairs=${3:-3}
 thermo=${THERMO:-$(( steps / 10 > 0 ? steps / 10 : 1 ))}
