@@ -70,6 +70,7 @@ load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 : > "$work/rows"
 for ((r = 1; r <= rounds; ++r)); do
   ns=$("$tool" 2>/dev/null | sed -n 's/^core to core: \([0-9]*\) ns.*/\1/p')
+  [[ -n $ns ]] || { echo "phase_ab.sh: $tool printed no latency: the round's phase is unknown" >&2; exit 1; }
   k=0
   for v in "$@"; do
     k=$((k + 1))

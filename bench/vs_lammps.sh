@@ -142,7 +142,8 @@ mkdir -p "$root/bench/results"
   # How far round-off has grown by the last step: LAMMPS's 1-rank and
   # 2-rank runs sum their forces in different orders, so their final KEs
   # differ by chaos alone; a gap to plugflow no larger than that is no
-  # difference in the physics. plugflow's are the same bit for bit.
+  # difference in the physics. plugflow's must be the same (its runs are
+  # bitwise equal on 1 and 2 threads; compared here at the 10 digits printed).
   [[ ${ke_pf[1]} == "${ke_pf[2]}" ]] && pf_same="the same" || pf_same="DIFFERENT"
   printf "# final KE, 1 against 2 threads/ranks: plugflow %s; LAMMPS %+.2f%% (its two runs differ by round-off grown chaotically: the yardstick for the KE gaps above)\n" \
     "$pf_same" "$(calc "200 * (${ke_lmp[2]} - ${ke_lmp[1]}) / (${ke_lmp[2]} + ${ke_lmp[1]})")"
