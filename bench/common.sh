@@ -45,6 +45,11 @@ need() {
   done
 }
 
+# loop_seconds RUN_DIR: the seconds of a plugflow run's stepping loop, from
+# the "done: N steps in T s, ..." line of RUN_DIR/log.txt (without the
+# step-0 output and the end-of-run checkpoint); empty if the run wrote none.
+loop_seconds() { sed -n 's/^done: [0-9]* steps in \([^ ]*\) s,.*/\1/p' "$1/log.txt"; }
+
 # count_atoms DATA [TYPE]: atoms in a LAMMPS data file (of TYPE only, if given)
 count_atoms() {
   awk -v t="${2:-}" '/^Atoms/{a=1;next} /^Velocities/{a=0} a && NF>=7 && (t == "" || $2 == t) {n++} END{print n}' "$1"

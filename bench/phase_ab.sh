@@ -37,8 +37,8 @@ shift 3
 threads=${THREADS:-2}
 far_ns=${FAR_NS:-150}
 need phase_ab.sh "$plugflow"
-tool="$(dirname "$plugflow")/bench/core_to_core"
-[[ -x $tool ]] || { echo "phase_ab.sh: $tool not built (tools/build builds it): it tells the phases apart" >&2; exit 2; }
+[[ -n $c2c_before ]] ||
+  { echo "phase_ab.sh: $(dirname "$plugflow")/bench/core_to_core not built (tools/build builds it): it tells the phases apart" >&2; exit 2; }
 # The words of a variant: NAME=value ones first (the environment), then
 # the binary and its arguments before `run`.
 split_variant() {
@@ -69,15 +69,16 @@ fi
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 : > "$work/rows"
 for ((r = 1; r <= rounds; ++r)); do
-  ns=$("$tool" 2>/dev/null | sed -n 's/^core to core: \([0-9]*\) ns.*/\1/p')
-  [[ -n $ns ]] || { echo "phase_ab.sh: $tool printed no latency: the round's phase is unknown" >&2; exit 1; }
+  ns=$(core_to_core)
+  ns=${ns% ns}
+  [[ -n $ns ]] || { echo "phase_ab.sh: core_to_core printed no latency: the round's phase is unknown" >&2; exit 1; }
   k=0
   for v in "$@"; do
     k=$((k + 1))
     split_variant "$v"
     env "${envs[@]}" "${cmd[@]}" run "$scene" -o "$work/run" --overwrite --threads "$threads" > "$work/out" 2>&1 ||
       { echo "phase_ab.sh: variant '$v' failed:" >&2; tail -5 "$work/out" >&2; exit 1; }
-    t=$(sed -n 's/^done: [0-9]* steps in \([0-9.e+-]*\) s.*/\1/p' "$work/out")
+    t=$(loop_seconds "$work/run")
     [[ -n $t ]] || { echo "phase_ab.sh: variant '$v' printed no 'done: N steps in T s' line:" >&2; tail -5 "$work/out" >&2; exit 1; }
     echo "$ns $k $t" >> "$work/rows"
   done

@@ -53,7 +53,7 @@ for r in $(seq "$reps"); do
       OMP_NUM_THREADS=$threads "$plugflow" run "$work/scene_$n.toml" -o "$work/run" --overwrite --threads "$threads" > "$work/out" 2>&1 \
         || { cat "$work/out" >&2; exit 1; }
       s=${steps_of[$n]}
-      t=$(sed -n 's/^done: [0-9]* steps in \([^ ]*\) s,.*/\1/p' "$work/run/log.txt")
+      t=$(loop_seconds "$work/run")
       v=$(calc "1e9 * $t / ($s * ${mobile_of[$n]})")
       ns[${n}_$threads]+=" $v"
       printf "rep %d, %6d grains, %d thread(s): %.1f ns/grain-step\n" "$r" "$n" "$threads" "$v" >&2

@@ -84,7 +84,7 @@ for p in $(seq "$pairs"); do
       || { cat "$work/pf.out" >&2; exit 1; }
     t1=$(now)
     wall[plugflow_$threads]+=" $(calc "$t1 - $t0")"
-    loop[plugflow_$threads]+=" $(sed -n 's/^done: [0-9]* steps in \([^ ]*\) s,.*/\1/p' "$work/pf/log.txt")"
+    loop[plugflow_$threads]+=" $(loop_seconds "$work/pf")"
     pf_skin=$(sed -n 's/^done: .*; list skin \([^ ]*\) .*/\1/p' "$work/pf/log.txt")
     pf_skin=${pf_skin:-$SKIN}
     # The last observables row (at step STEPS) in full precision.
