@@ -248,8 +248,7 @@ class Kernel {
     prepare_team(expected_team, blocks, deepest, in_place);
     const bool timing = block_times_on();
     if (timing) count_block_times(blocks);
-#pragma omp parallel if (n > parallel_threshold())
-    {
+    const auto team_work = [&] {
       if (omp_get_num_threads() != expected_team) {
 #pragma omp single
         prepare_team(omp_get_num_threads(), blocks, deepest, in_place);
@@ -376,6 +375,17 @@ class Kernel {
           for (std::size_t G = 0; G < groups; ++G) kick_store(G);
         }
       }
+    };
+    // A team of one does its work on the calling thread: a parallel
+    // region of one thread still joins through a futex call, 1.5 us a
+    // step on these VMs (bench/README.md, session 32). (Inside another
+    // parallel region, a region still: the worksharing constructs then
+    // bind to a team of their own.)
+    if (expected_team > 1 || omp_in_parallel()) {
+#pragma omp parallel if (expected_team > 1)
+      team_work();
+    } else {
+      team_work();
     }
     scratch_.split.update();
     // Only the fused step writes the records of the state it leaves, and

@@ -122,6 +122,27 @@ TEST_CASE("determinism: 1 and 2 threads give bitwise the same dense pile after 1
   }
 }
 
+// A team of one does the kernel's work on the calling thread, outside any
+// parallel region (Kernel::run: a region of one thread joins through a
+// futex call). Called from inside another parallel region, it must still
+// open one: its worksharing constructs would otherwise bind to the outer
+// team, of which only one thread calls them (a deadlock, or the outer
+// team's single taken by the wrong thread).
+TEST_CASE("determinism: one thread runs the same pile inside another parallel region as outside it") {
+  for (bool fused : {false, true}) {
+    CAPTURE(fused);
+    const std::vector<double> alone = run_pile(1, false, 300, 0.8, false, fused);
+    std::vector<double> inside;
+#pragma omp parallel num_threads(2)
+    {
+#pragma omp single
+      inside = run_pile(1, false, 300, 0.8, false, fused);
+    }
+    REQUIRE(alone.size() == inside.size());
+    CHECK(std::equal(alone.begin(), alone.end(), inside.begin()));
+  }
+}
+
 TEST_CASE("determinism: shuffling the grain order does not change the physics") {
   const std::vector<double> plain = run_pile(2, false, 1000, 0.8);
   const std::vector<double> shuffled = run_pile(2, true, 1000, 0.8);
