@@ -32,6 +32,32 @@ if(PLUGFLOW_NATIVE)
 endif()
 
 find_package(OpenMP REQUIRED)
+# LLVM's OpenMP runtime (Debian's libomp-dev) in place of GCC's where there
+# is one. GCC's runtime releases a team with a futex system call at every
+# fork and every join, two a step, and a system call on these paravirtual
+# VMs costs about 1 us and slows the work after it (one less a step on one
+# thread: chute_5000 8% faster); LLVM's waiting threads spin on a flag.
+# On 2 threads, chute_5000 0.945, chute_20000 0.95-0.975, the issue's
+# 40 x 10 chute 0.98, the small box 0.97 (bench/README.md, session 32).
+# The compiler's code is the same (-fopenmp; libomp implements GCC's
+# GOMP_ entry points), and so are the results, bit for bit.
+# Off, or without libomp: GCC's libgomp.
+option(PLUGFLOW_LLVM_OPENMP "Link LLVM's OpenMP runtime (libomp) where there is one" ON)
+add_library(plugflow_openmp INTERFACE)
+set(PLUGFLOW_OPENMP_RUNTIME "GCC libgomp")
+if(PLUGFLOW_LLVM_OPENMP AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  file(GLOB PLUGFLOW_LLVM_LIBDIRS /usr/lib/llvm-*/lib)
+  find_library(PLUGFLOW_LIBOMP NAMES omp HINTS ${PLUGFLOW_LLVM_LIBDIRS})
+endif()
+if(PLUGFLOW_LLVM_OPENMP AND PLUGFLOW_LIBOMP)
+  find_package(Threads REQUIRED)
+  target_compile_options(plugflow_openmp INTERFACE $<$<COMPILE_LANGUAGE:CXX>:${OpenMP_CXX_FLAGS}>)
+  target_link_libraries(plugflow_openmp INTERFACE ${PLUGFLOW_LIBOMP} Threads::Threads)
+  set(PLUGFLOW_OPENMP_RUNTIME "LLVM libomp (${PLUGFLOW_LIBOMP})")
+else()
+  target_link_libraries(plugflow_openmp INTERFACE OpenMP::OpenMP_CXX)
+endif()
+message(STATUS "plugflow: OpenMP runtime ${PLUGFLOW_OPENMP_RUNTIME}")
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(HDF5 REQUIRED COMPONENTS C)
 # HDF5 from its static archive where there is one (Debian's libhdf5-dev

@@ -6,7 +6,7 @@ target_link_libraries(make_synthetic_dump PRIVATE plugflow_io)
 add_executable(head_on head_on.cpp)
 target_link_libraries(head_on PRIVATE plugflow_engine)
 add_executable(machine_peak machine_peak.cpp)
-target_link_libraries(machine_peak PRIVATE OpenMP::OpenMP_CXX)  # the triad on 2 threads
+target_link_libraries(machine_peak PRIVATE plugflow_openmp)  # the triad on 2 threads
 add_executable(core_to_core core_to_core.cpp)
 find_package(Threads REQUIRED)
 target_link_libraries(core_to_core PRIVATE Threads::Threads)

@@ -14,7 +14,7 @@ add_library(plugflow_engine
   stability.cpp
 )
 target_include_directories(plugflow_engine PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(plugflow_engine PUBLIC OpenMP::OpenMP_CXX)
+target_link_libraries(plugflow_engine PUBLIC plugflow_openmp)
 # The force kernel with GCC's instruction scheduling before register
 # allocation, register pressure in mind (off by default on x86): its rows
 # hold more values than the 32 vector registers, and the schedule decides
