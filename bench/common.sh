@@ -22,7 +22,7 @@ c2c_before=$(core_to_core)
 machine() {  # the machine, as '#' lines: where and when these numbers were measured
   echo "# $(date -u '+%F %H:%M UTC') on $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores ($(lscpu | sed -n 's/^Thread(s) per core: *//p') thread(s)/core), $(awk '/MemTotal/ {printf "%.1f GB", $2 / 1048576}' /proc/meminfo)"
   echo "# $(g++ --version | head -1); source tree $(git -C "$root" rev-parse --short HEAD)$(git -C "$root" diff --quiet HEAD -- engine cli io 2>/dev/null || echo ' with local changes'); binary $plugflow: $("$plugflow" --version 2>/dev/null | head -1)"
-  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-unset (OpenMP default)}"
+  echo "# load average before: $load_before; after: $(cut -d' ' -f1-3 /proc/loadavg); OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-unset (OpenMP default)}; OpenMP runtime $(ldd "$plugflow" 2>/dev/null | grep -oE 'lib(g|i)?omp[^ ]*' | head -1)"
   [[ -n $c2c_before ]] && echo "# core to core (build/bench/core_to_core, one way): before ${c2c_before}, after $(core_to_core)"
   return 0
 }
