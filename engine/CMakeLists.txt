@@ -22,6 +22,11 @@ target_link_libraries(plugflow_engine PUBLIC plugflow_openmp)
 # step on chute_20000 and the flowing state, 1 and 2 threads, against an
 # A/A control of 0.98 to 1.00 (bench/README.md "Force loop"); bitwise the
 # same trajectories (scheduling reorders no floating-point operation).
+# Its functions start on 64-byte lines, so that where the linker puts them
+# (the size of the code before them) does not move their loops across the
+# core's fetch and op-cache lines: with a change elsewhere in the engine
+# that left the kernel on a 32-byte bound, the same kernel ran 7% slower
+# on the small box and 16% on chute_20000 on one thread (session 32).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
-  set_source_files_properties(force_loop.cpp PROPERTIES COMPILE_OPTIONS "-fschedule-insns;-fsched-pressure")
+  set_source_files_properties(force_loop.cpp PROPERTIES COMPILE_OPTIONS "-fschedule-insns;-fsched-pressure;-falign-functions=64")
 endif()
