@@ -31,6 +31,9 @@ class ContactTable {
  public:
   explicit ContactTable(ContactRecords records = {}) : records_(std::move(records)) {}
   const ContactRecords& records() const { return records_; }
+  // For the list build that takes the table's values into its slots and
+  // reuses its memory as it goes (NeighbourList::lay_out_and_fill).
+  ContactRecords& records_to_consume() { return records_; }
 
  private:
   ContactRecords records_;

@@ -195,6 +195,23 @@ void release(void* p, std::size_t bytes) noexcept {
   ::operator delete(p, std::align_val_t{kAlignment});
 }
 
+void drop(void* p, std::size_t bytes) noexcept {
+#if PLUGFLOW_HUGE_PAGES_AVAILABLE
+  Arena& a = arena();
+  const auto at = reinterpret_cast<std::uintptr_t>(p);
+  std::lock_guard<std::mutex> lock(a.mutex);
+  if (a.keep_freed || a.collapses != 1 || !a.owns(at)) return;
+  const std::uintptr_t lo = round_up(at, kSmallPage), hi = round_down(at + bytes, kSmallPage);
+  if (lo >= hi) return;
+  madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_DONTNEED);
+  if (lo % kPage != 0) a.split.insert(round_down(lo, kPage));  // (as return_all: whole again when next taken)
+  if (hi % kPage != 0) a.split.insert(round_down(hi, kPage));
+#else
+  (void)p;
+  (void)bytes;
+#endif
+}
+
 void return_memory() {
   Arena& a = arena();
   std::lock_guard<std::mutex> lock(a.mutex);

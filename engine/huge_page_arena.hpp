@@ -30,6 +30,15 @@ void* allocate(std::size_t bytes);
 // A block from allocate(), with the same size.
 void release(void* p, std::size_t bytes) noexcept;
 
+// The whole 4 KiB pages inside [p, p + bytes) of a block from allocate()
+// go back to the system now; the block stays allocated and reads as zeros
+// there. For a table whose tail is read no more while its block lives on
+// (NeighbourList::lay_out_and_fill packs its contact table's front). Only
+// where return_memory() gives memory back (the kernel collapses the huge
+// pages it splits when a block is next taken there) and not while
+// keep_freed(true); elsewhere nothing.
+void drop(void* p, std::size_t bytes) noexcept;
+
 // Gives the free memory in the arena back to the system now, down to 4 KiB
 // pages, where the kernel can make huge pages whole again on request
 // (MADV_COLLAPSE, Linux 6.1): the huge pages it splits are collapsed when a

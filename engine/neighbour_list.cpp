@@ -1,4 +1,5 @@
 #include "engine/neighbour_list.hpp"
+#include "engine/huge_page_arena.hpp"
 #include "engine/parallel.hpp"
 
 #include <omp.h>
@@ -480,7 +481,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   // first the flags and the begins, then a block for each row where some
   // lane holds (in row order), then the values (sign: +1 on the smaller
   // id's slot).
-  const ContactRecords& records = history.records();
+  ContactRecords& records = history.records_to_consume();
   auto put_flags = [&](std::size_t s, const ContactRecord& rec, double) {
     if (rec.ux != 0.0 || rec.uy != 0.0 || rec.uz != 0.0) flags[s] |= kHeld;
     if (flags[s] & kSpeaks) {  // every record is a contact in progress
@@ -491,7 +492,19 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
       }
     }
   };
-  auto put_values = [&](std::size_t s, const ContactRecord& rec, double sign) {
+  // The values go in from the records whose u is not zero, packed at the
+  // front of the table as their slots and u alone (Placed, 32 B of the 56
+  // of a record), whose tail then goes back to the system: the history
+  // blocks the rows take next would otherwise come on top of the whole
+  // table, the peak of the 125000-grain slab's run (bench/README.md,
+  // session 32).
+  struct Placed {
+    std::uint32_t slot_a, slot_b;  // kNoSlot: not listed
+    double ux, uy, uz;
+  };
+  static_assert(sizeof(Placed) <= sizeof(ContactRecord));
+  constexpr std::uint32_t kNoSlot = ~std::uint32_t{0};
+  auto put_values = [&](std::size_t s, const Placed& rec, double sign) {
     HistoryBlock& b = history_blocks.block(history_row[s / kGroupSize]);
     if (!(flags[s] & kHeld)) return;  // u = 0: the row may have no block
     const std::size_t lane = s % kGroupSize;
@@ -533,19 +546,43 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
       if (neighbour[slot(i, k)] == j) return slot(i, k);
     return ~std::size_t{0};
   };
-  auto each = [&](auto&& put) {
+  // Flags and begins; each record keeps its two slots (in its begin step,
+  // read by then).
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
-    for (std::size_t r = 0; r < records.size(); ++r) {
-      const ContactRecord& rec = records[r];
-      const std::uint32_t a = grain(rec.id_a), b = grain(rec.id_b);
-      if (a == kNone || b == kNone) continue;
-      if (const std::size_t s = slot_of(a, b); s != ~std::size_t{0}) put(s, rec, 1.0);
-      if (const std::size_t s = slot_of(b, a); s != ~std::size_t{0}) put(s, rec, -1.0);
+  for (std::size_t r = 0; r < records.size(); ++r) {
+    ContactRecord& rec = records[r];
+    const std::uint32_t a = grain(rec.id_a), b = grain(rec.id_b);
+    std::size_t sa = ~std::size_t{0}, sb = ~std::size_t{0};
+    if (a != kNone && b != kNone) {
+      sa = slot_of(a, b);
+      sb = slot_of(b, a);
     }
-  };
-  each(put_flags);
+    if (sa != ~std::size_t{0}) put_flags(sa, rec, 1.0);
+    if (sb != ~std::size_t{0}) put_flags(sb, rec, -1.0);
+    const std::uint64_t slot_a = sa == ~std::size_t{0} ? kNoSlot : sa, slot_b = sb == ~std::size_t{0} ? kNoSlot : sb;
+    rec.begin_step = static_cast<std::int64_t>(slot_a | slot_b << 32);
+  }
+  // Packed in place, in order: a record is read whole before its Placed
+  // is written, and a Placed never reaches past its own record's bytes.
+  unsigned char* const table = reinterpret_cast<unsigned char*>(records.data());
+  std::size_t kept = 0;
+  for (std::size_t r = 0; r < records.size(); ++r) {
+    const ContactRecord rec = records[r];
+    const auto packed = static_cast<std::uint64_t>(rec.begin_step);
+    const Placed p{static_cast<std::uint32_t>(packed), static_cast<std::uint32_t>(packed >> 32), rec.ux, rec.uy, rec.uz};
+    if ((p.slot_a == kNoSlot && p.slot_b == kNoSlot) || (rec.ux == 0.0 && rec.uy == 0.0 && rec.uz == 0.0)) continue;
+    std::memcpy(table + kept * sizeof(Placed), &p, sizeof p);
+    ++kept;
+  }
+  huge_pages::drop(table + kept * sizeof(Placed), records.size() * sizeof(ContactRecord) - kept * sizeof(Placed));
   take_blocks();
-  each(put_values);
+#pragma omp parallel for schedule(static) if (n > parallel_threshold())
+  for (std::size_t k = 0; k < kept; ++k) {
+    Placed p;
+    std::memcpy(&p, table + k * sizeof(Placed), sizeof p);
+    if (p.slot_a != kNoSlot) put_values(p.slot_a, p, 1.0);
+    if (p.slot_b != kNoSlot) put_values(p.slot_b, p, -1.0);
+  }
   history = ContactTable{};  // its values are in the slots: freed before the flow's per-grain arrays are sized
   AlignedVector<std::uint32_t>().swap(reader_first);  // (found when the kernel first needs them: find_readers)
   AlignedVector<std::uint32_t>().swap(reader_last);

@@ -225,3 +225,28 @@ TEST_CASE("huge pages: with keep_freed, freed memory stays resident for the next
   }
   CHECK(huge_pages::keeps_freed() == before);  // the scope put the policy back
 }
+
+TEST_CASE("huge pages: drop gives back the whole pages of a block's tail, keeps its front, and does nothing while freed memory is kept") {
+  huge_pages::enable(true);
+  const std::size_t bytes = std::size_t{8} << 20, front = (std::size_t{3} << 20) + 1000;  // the front ends inside a page
+  auto dropped_kb = [&](bool keep) {
+    const huge_pages::KeepFreedScope policy(keep);
+    auto* block = static_cast<unsigned char*>(huge_pages::allocate(bytes));
+    std::memset(block, 7, bytes);
+    const long held = resident_kb();
+    huge_pages::drop(block + front, bytes - front);
+    const long dropped = held - resident_kb();
+    CHECK(block[0] == 7);  // the front is whole, to its last byte
+    CHECK(block[front - 1] == 7);
+    huge_pages::release(block, bytes);
+    return dropped;
+  };
+  const long kept = dropped_kb(true);
+  CHECK(kept == 0);
+  const long dropped = dropped_kb(false);
+  if (!huge_pages::usage().collapses || thp_setting("enabled") == "never") {
+    CHECK(dropped == 0);  // only where split huge pages are made whole again
+  } else {
+    CHECK(dropped >= 4096);  // about 5 MiB of the tail's 4 KiB pages
+  }
+}
