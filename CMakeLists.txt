@@ -35,10 +35,10 @@ find_package(OpenMP REQUIRED)
 # LLVM's OpenMP runtime (Debian's libomp-dev) in place of GCC's where there
 # is one. GCC's runtime releases a team with a futex system call at every
 # fork and every join, two a step, and a system call on these paravirtual
-# VMs costs about 1 us and slows the work after it (one less a step on one
-# thread: chute_5000 8% faster); LLVM's waiting threads spin on a flag.
-# On 2 threads, chute_5000 0.945, chute_20000 0.95-0.975, the issue's
-# 40 x 10 chute 0.98, the small box 0.97 (bench/README.md, session 32).
+# VMs costs about 1 us; LLVM's waiting threads spin on a flag. The same
+# binary on 2 threads under each: chute_5000 0.945, chute_20000
+# 0.95-0.975, the issue's 40 x 10 chute 0.98, the small box 0.97
+# (bench/README.md, session 32).
 # The compiler's code is the same (-fopenmp; libomp implements GCC's
 # GOMP_ entry points), and so are the results, bit for bit.
 # Off, or without libomp: GCC's libgomp.

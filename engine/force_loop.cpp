@@ -376,9 +376,10 @@ class Kernel {
         }
       }
     };
-    // A team of one does its work on the calling thread: a parallel
-    // region of one thread still joins through a futex call, 1.5 us a
-    // step on these VMs (bench/README.md, session 32). (Inside another
+    // A team of one does its work on the calling thread: with GCC's
+    // runtime a parallel region of one thread still joins through a futex
+    // call, 1.5 us a step on these VMs (bench/README.md, session 32; LLVM's
+    // makes none). (Inside another
     // parallel region, a region still: the worksharing constructs then
     // bind to a team of their own.)
     if (expected_team > 1 || omp_in_parallel()) {
