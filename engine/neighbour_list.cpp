@@ -10,6 +10,7 @@
 #include <limits>
 #include <numeric>
 #include <stdexcept>
+#include <string>
 #include <type_traits>
 #include <utility>
 
@@ -548,6 +549,8 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   };
   // Flags and begins; each record keeps its two slots (in its begin step,
   // read by then).
+  if (neighbour.size() >= kNoSlot)
+    throw std::length_error("NeighbourList: " + std::to_string(neighbour.size()) + " slots, more than 32-bit slot numbers hold");
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t r = 0; r < records.size(); ++r) {
     ContactRecord& rec = records[r];
