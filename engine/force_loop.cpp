@@ -379,9 +379,8 @@ class Kernel {
     // A team of one does its work on the calling thread: with GCC's
     // runtime a parallel region of one thread still joins through a futex
     // call, 1.5 us a step on these VMs (bench/README.md, session 32; LLVM's
-    // makes none). (Inside another
-    // parallel region, a region still: the worksharing constructs then
-    // bind to a team of their own.)
+    // makes none). Inside another parallel region it is a region still, so
+    // that the worksharing constructs bind to a team of their own.
     if (expected_team > 1 || omp_in_parallel()) {
 #pragma omp parallel if (expected_team > 1)
       team_work();

@@ -118,13 +118,22 @@ struct Arena {
   void return_all() {
 #if PLUGFLOW_HUGE_PAGES_AVAILABLE
     if (collapses != 1 || keep_freed) return;
-    for (const auto& [start, stop] : free) {
-      const std::uintptr_t lo = round_up(start, kSmallPage), hi = round_down(stop, kSmallPage);
-      if (lo >= hi) continue;
-      madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_DONTNEED);
-      if (lo % kPage != 0) split.insert(round_down(lo, kPage));
-      if (hi % kPage != 0) split.insert(round_down(hi, kPage));
-    }
+    for (const auto& [start, stop] : free) return_pages(start, stop);
+#endif
+  }
+
+  // The whole 4 KiB pages inside [start, stop) back to the system; the huge
+  // pages this splits are remembered, for rejoin(). Only where collapses.
+  void return_pages(std::uintptr_t start, std::uintptr_t stop) {
+#if PLUGFLOW_HUGE_PAGES_AVAILABLE
+    const std::uintptr_t lo = round_up(start, kSmallPage), hi = round_down(stop, kSmallPage);
+    if (lo >= hi) return;
+    madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_DONTNEED);
+    if (lo % kPage != 0) split.insert(round_down(lo, kPage));
+    if (hi % kPage != 0) split.insert(round_down(hi, kPage));
+#else
+    (void)start;
+    (void)stop;
 #endif
   }
 
@@ -196,20 +205,11 @@ void release(void* p, std::size_t bytes) noexcept {
 }
 
 void drop(void* p, std::size_t bytes) noexcept {
-#if PLUGFLOW_HUGE_PAGES_AVAILABLE
   Arena& a = arena();
   const auto at = reinterpret_cast<std::uintptr_t>(p);
   std::lock_guard<std::mutex> lock(a.mutex);
   if (a.keep_freed || a.collapses != 1 || !a.owns(at)) return;
-  const std::uintptr_t lo = round_up(at, kSmallPage), hi = round_down(at + bytes, kSmallPage);
-  if (lo >= hi) return;
-  madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_DONTNEED);
-  if (lo % kPage != 0) a.split.insert(round_down(lo, kPage));  // (as return_all: whole again when next taken)
-  if (hi % kPage != 0) a.split.insert(round_down(hi, kPage));
-#else
-  (void)p;
-  (void)bytes;
-#endif
+  a.return_pages(at, at + bytes);
 }
 
 void return_memory() {

@@ -507,7 +507,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   constexpr std::uint32_t kNoSlot = ~std::uint32_t{0};
   auto put_values = [&](std::size_t s, const Placed& rec, double sign) {
     HistoryBlock& b = history_blocks.block(history_row[s / kGroupSize]);
-    if (!(flags[s] & kHeld)) return;  // u = 0: the row may have no block
+    if (!(flags[s] & kHeld)) return;  // (every Placed has u != 0, so put_flags held it: a guard of block 0, the zeros rows share)
     const std::size_t lane = s % kGroupSize;
     b.u[0][lane] = sign * rec.ux;
     b.u[1][lane] = sign * rec.uy;
