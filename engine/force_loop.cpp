@@ -42,6 +42,41 @@ struct ContactRow {
   bool well_only;                            // pass 1: lanes in the cohesive well, none touching or holding
 };
 
+// The records of grains [first, last) (a block's share of the partner
+// window's front, NeighbourList::window_front) prefetched into L1 a part
+// before each of the block's groups: partners are gathered, so on a store
+// larger than the caches their records' first reads in a step went to
+// memory unforeseen. The 125000-grain slab's whole runs: 0.74 on 1 thread,
+// 0.82 on 2 (bench/README.md, session 33).
+class WindowPrefetch {
+ public:
+  WindowPrefetch() = default;
+  WindowPrefetch(const GrainRecords& rec, std::size_t first, std::size_t last, std::size_t groups) {
+    if (last <= first || groups == 0) return;
+    const std::size_t begin = simd8::kRecord * first * sizeof(double), end = simd8::kRecord * last * sizeof(double);
+    const std::size_t line = begin / kLine;
+    pos_ = reinterpret_cast<const char*>(rec.pos3.data()) + line * kLine;
+    vel_ = reinterpret_cast<const char*>(rec.vel3.data()) + line * kLine;
+    rot_ = reinterpret_cast<const char*>(rec.rot3.data()) + line * kLine;
+    lines_ = (end + kLine - 1) / kLine - line;
+    per_group_ = (lines_ + groups - 1) / groups;
+  }
+  // Before each group: its part of the lines.
+  void next() {
+    for (std::size_t k = 0; k < per_group_ && done_ < lines_; ++k, ++done_) {
+      const std::size_t at = done_ * kLine;
+      __builtin_prefetch(pos_ + at, 0, 3);
+      __builtin_prefetch(vel_ + at, 0, 3);
+      __builtin_prefetch(rot_ + at, 0, 3);
+    }
+  }
+
+ private:
+  static constexpr std::size_t kLine = 64;
+  const char *pos_ = nullptr, *vel_ = nullptr, *rot_ = nullptr;
+  std::size_t lines_ = 0, per_group_ = 0, done_ = 0;
+};
+
 // The block times of a thread's evaluations (block_times_on()).
 struct BlockTimes {
   std::size_t calls = 0;              // evaluations summed (since the block count last changed)
@@ -292,7 +327,7 @@ class Kernel {
       }
       const int me = omp_get_thread_num();
       ContactRow* rows = scratch_.rows[me].data();
-      auto run_block = [&](std::size_t b, const RecordsOut& out, bool steal) {
+      auto run_block = [&](std::size_t b, const RecordsOut& out, bool steal, bool first) {
         const double began = timing ? omp_get_wtime() : 0.0;
         LaneTally t;
         std::vector<ContactEnd>* ended = req_.ended ? &scratch_.ended[b] : nullptr;
@@ -303,7 +338,12 @@ class Kernel {
             G1 = std::min(G1, (req_.virial_first + req_.virial_grains + kGroupSize - 1) / kGroupSize);
           }
         }
-        for (std::size_t G = G0; G < G1; ++G) group(G, t, ended, rows, out);
+        WindowPrefetch ahead;
+        if constexpr (kFused) ahead = window_prefetch(rec, b, first || steal, G1 - G0);
+        for (std::size_t G = G0; G < G1; ++G) {
+          ahead.next();
+          group(G, t, ended, rows, out);
+        }
         scratch_.partial[b] = t.sum();
         if (timing) {  // (each block is run by one thread per call)
           BlockTimes& times = scratch_.times;
@@ -339,7 +379,7 @@ class Kernel {
           const auto [readers_first, readers_last] = block_readers(b, groups);
           out = in_slot(next->in_order(b, sweep, readers_first, readers_last), b, *next);
         }
-        run_block(b, out, false);  // (one call: GCC then keeps the kernel inlined in one copy of run_block)
+        run_block(b, out, false, own == 0);  // (one call: GCC then keeps the kernel inlined in one copy of run_block)
         if (in_place) {
           done[b].mark.store(call, std::memory_order_release);
           next->done_in_order(sweep, b, put);
@@ -362,7 +402,7 @@ class Kernel {
             const auto [readers_first, readers_last] = block_readers(b, groups);
             out = in_slot(next->held(b, readers_first, readers_last), b, *next);
           }
-          run_block(b, out, true);
+          run_block(b, out, true, false);
           if (in_place) done[b].mark.store(call, std::memory_order_release);
         }
       }
@@ -430,6 +470,14 @@ class Kernel {
   }
 
  private:
+  // Block b's prefetch of the records it reads first (window_front); a
+  // thread's first block and a stolen one take their own grains too,
+  // which the blocks before them in store order may not have run here.
+  WindowPrefetch window_prefetch(const GrainRecords& rec, std::size_t b, bool cold, std::size_t block_groups) const {
+    const std::size_t own_first = b * kBlockGroups * kGroupSize;
+    const std::size_t first = b == 0 || cold ? own_first : std::max<std::size_t>(own_first, list_.window_front[b - 1]);
+    return WindowPrefetch(rec, first, list_.window_front[b], block_groups);
+  }
   // One more evaluation in the block times (block_times_on()), which start
   // again from zero when the block count changes.
   void count_block_times(std::size_t blocks) {

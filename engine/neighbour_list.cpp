@@ -591,6 +591,7 @@ void NeighbourList::lay_out_and_fill(const GrainStore& grains, const Box& box, F
   AlignedVector<std::uint32_t>().swap(reader_last);
   std::vector<std::uint32_t>().swap(partner_blocks_begin);  // (likewise: find_partner_blocks)
   std::vector<std::uint32_t>().swap(partner_blocks);
+  std::vector<std::uint32_t>().swap(window_front);
   ++builds_;
   reordered_ = false;
 }
@@ -617,17 +618,22 @@ void NeighbourList::find_partner_blocks() {
   const std::size_t n = count.size(), block_count = blocks(), block_grains = kBlockGroups * kGroupSize;
   partner_blocks_begin.assign(block_count + 1, 0);
   partner_blocks.clear();
+  window_front.assign(block_count, 0);
   std::vector<std::uint32_t> seen(block_count, ~std::uint32_t{0});  // the last block that named each
+  std::uint32_t front = 0;
   // Serial, as find_readers: one pass over the slots, once a build.
   for (std::size_t b = 0; b < block_count; ++b) {
     for (std::size_t i = b * block_grains; i < std::min(n, (b + 1) * block_grains); ++i)
       for (std::size_t k = 0; k < count[i]; ++k) {
-        const std::size_t c = neighbour[slot(i, k)] / block_grains;
+        const std::uint32_t j = neighbour[slot(i, k)];
+        front = std::max(front, j + 1);
+        const std::size_t c = j / block_grains;
         if (seen[c] == b) continue;
         seen[c] = static_cast<std::uint32_t>(b);
         partner_blocks.push_back(static_cast<std::uint32_t>(c));
       }
     partner_blocks_begin[b + 1] = static_cast<std::uint32_t>(partner_blocks.size());
+    window_front[b] = front;
   }
 }
 

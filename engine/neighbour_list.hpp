@@ -175,6 +175,13 @@ class NeighbourList {
   static constexpr std::size_t kBlockGroups = 32;
   std::size_t blocks() const { return (groups() + kBlockGroups - 1) / kBlockGroups; }
   std::vector<std::uint32_t> partner_blocks_begin, partner_blocks;
+  // Per block b, one past the largest store index that b or a block
+  // before it lists: the front of the window of records a thread reads
+  // as it runs its blocks in order. Those between the fronts of b - 1 and
+  // b are first read in a step by block b, as partners (gathers, which no
+  // hardware prefetcher foresees), so the kernel prefetches them while b
+  // runs (bench/README.md, session 33). Found with the partner blocks.
+  std::vector<std::uint32_t> window_front;
   void find_partner_blocks();
 
   std::int64_t builds() const { return builds_; }

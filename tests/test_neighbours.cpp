@@ -340,3 +340,40 @@ TEST_CASE("list builds: grains numbered far apart run bitwise as grains numbered
   CHECK(histories(sparse.list) == histories(dense.list));
   CHECK(sparse.list.flags == dense.list.flags);
 }
+
+TEST_CASE("neighbour list: each block's partner blocks and the front of the records window up to it") {
+  // The fused step's travel bound reads the partner blocks, and its
+  // prefetch the window's front (force_loop.cpp, WindowPrefetch): each
+  // against a walk over every grain's slots.
+  const Box box{9.0, 6.0};
+  GrainStore g = random_grains(2100, box, 30.0, 7);  // 9 blocks of 256 grains, the last one part full
+  const std::vector<std::size_t> order = cell_sort_order(g, box, 1.2);
+  g.permute(order);
+  NeighbourList list;
+  list.build(g, box, 0.01, 0.1, ContactTable{});
+  list.find_partner_blocks();
+  const std::size_t block_grains = NeighbourList::kBlockGroups * kGroupSize;
+  REQUIRE(list.blocks() == 9);
+  REQUIRE(list.window_front.size() == list.blocks());
+  std::uint32_t front = 0;
+  bool window_ahead = false;  // some front reaches past its own block (else the check says little)
+  for (std::size_t b = 0; b < list.blocks(); ++b) {
+    std::set<std::uint32_t> expected;
+    for (std::size_t i = b * block_grains; i < std::min(g.size(), (b + 1) * block_grains); ++i)
+      for (std::size_t k = 0; k < list.count[i]; ++k) {
+        const std::uint32_t j = list.neighbour[list.slot(i, k)];
+        expected.insert(static_cast<std::uint32_t>(j / block_grains));
+        front = std::max(front, j + 1);
+      }
+    const std::set<std::uint32_t> got(list.partner_blocks.begin() + list.partner_blocks_begin[b],
+                                      list.partner_blocks.begin() + list.partner_blocks_begin[b + 1]);
+    CHECK(got == expected);
+    CHECK(list.window_front[b] == front);
+    if (front > (b + 1) * block_grains) window_ahead = true;
+  }
+  CHECK(window_ahead);
+  // A build forgets them (the kernel finds them again once a build).
+  list.build(g, box, 0.01, 0.1, ContactTable{});
+  CHECK(list.window_front.empty());
+  CHECK(list.partner_blocks_begin.empty());
+}
