@@ -113,17 +113,23 @@ struct Arena {
 #endif
   }
 
+  // Whether 4 KiB pages go back to the system now (return_all, drop):
+  // only where the kernel collapses the huge pages that splits, and not
+  // while freed memory is kept.
+  bool returns_small_pages() const { return collapses == 1 && !keep_freed; }
+
   // Every free 4 KiB page back to the system; huge pages that are partly
   // in use are split (and remembered, for rejoin()).
   void return_all() {
 #if PLUGFLOW_HUGE_PAGES_AVAILABLE
-    if (collapses != 1 || keep_freed) return;
+    if (!returns_small_pages()) return;
     for (const auto& [start, stop] : free) return_pages(start, stop);
 #endif
   }
 
   // The whole 4 KiB pages inside [start, stop) back to the system; the huge
-  // pages this splits are remembered, for rejoin(). Only where collapses.
+  // pages this splits are remembered, for rejoin(). Only where
+  // returns_small_pages().
   void return_pages(std::uintptr_t start, std::uintptr_t stop) {
 #if PLUGFLOW_HUGE_PAGES_AVAILABLE
     const std::uintptr_t lo = round_up(start, kSmallPage), hi = round_down(stop, kSmallPage);
@@ -208,7 +214,7 @@ void drop(void* p, std::size_t bytes) noexcept {
   Arena& a = arena();
   const auto at = reinterpret_cast<std::uintptr_t>(p);
   std::lock_guard<std::mutex> lock(a.mutex);
-  if (a.keep_freed || a.collapses != 1 || !a.owns(at)) return;
+  if (!a.returns_small_pages() || !a.owns(at)) return;
   a.return_pages(at, at + bytes);
 }
 
