@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <cstring>
 #include <limits>
 #include <numeric>
@@ -268,10 +269,11 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   }
   std::vector<std::size_t> order(n);
   std::iota(order.begin(), order.end(), 0);
-  const std::size_t windows = (n + kBalanceWindow - 1) / kBalanceWindow;
+  const std::size_t window = balance_window(grains, box);
+  const std::size_t windows = (n + window - 1) / window;
 #pragma omp parallel for schedule(static) if (n > parallel_threshold())
   for (std::size_t w = 0; w < windows; ++w)  // each window on its own: the same order on any number of threads
-    std::stable_sort(order.begin() + w * kBalanceWindow, order.begin() + std::min(n, (w + 1) * kBalanceWindow),
+    std::stable_sort(order.begin() + w * window, order.begin() + std::min(n, (w + 1) * window),
                      [&](std::size_t a, std::size_t b) {
                        return in_reach[a] != in_reach[b] ? in_reach[a] > in_reach[b] : count[a] > count[b];
                      });
@@ -285,6 +287,27 @@ void NeighbourList::build_balanced(GrainStore& grains, const Box& box, double re
   for (std::size_t k = 0; k < n; ++k) new_of[order[k]] = static_cast<std::uint32_t>(k);
   lay_out_and_fill(grains, box, found, order, new_of, history);
   flow.reset(n, cell_size(grains, reach, skin));
+}
+
+std::size_t NeighbourList::balance_window(const GrainStore& grains, const Box& box) {
+  // The mobile grains' mean diameter and volume (all grains' if none moves).
+  double diameters = 0.0, volumes = 0.0;
+  std::size_t counted = 0;
+  const bool any_mobile = grains.mobile_count() > 0;
+  for (std::size_t i = 0; i < grains.size(); ++i) {
+    if (any_mobile && grains.frozen[i]) continue;
+    const double r = grains.radius[i];
+    diameters += 2.0 * r;
+    volumes += 4.0 / 3.0 * std::numbers::pi * r * r * r;
+    ++counted;
+  }
+  if (counted == 0 || !(volumes > 0.0)) return kMaxBalanceWindow;
+  constexpr double kVolumeFraction = 0.6;
+  const double layer = kBalanceLayer * diameters / static_cast<double>(counted);
+  const double per_layer = kVolumeFraction * box.lx * box.ly * layer / (volumes / static_cast<double>(counted));
+  std::size_t window = kMinBalanceWindow;  // the nearest power of two (in log), within the bounds
+  while (window < kMaxBalanceWindow && per_layer >= std::sqrt(2.0) * static_cast<double>(window)) window *= 2;
+  return window;
 }
 
 double NeighbourList::cell_size(const GrainStore& grains, double reach, double skin) {

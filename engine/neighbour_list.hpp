@@ -109,13 +109,28 @@ class NeighbourList {
   // runs a group of 8 grains as deep as its grain with the most slots, and
   // its full contact arithmetic as far as its grain whose slots in reach
   // (touching, or in the cohesive well) go furthest, so each window of
-  // kBalanceWindow consecutive store indices (a patch of cells after
-  // cell_sort_order) is sorted by neighbours in reach, then listed ones,
-  // most first (ties keep their order; GrainStore::permute). One neighbour
-  // search serves both.
+  // balance_window(grains, box) consecutive store indices (a thin layer
+  // after cell_sort_order) is sorted by neighbours in reach, then listed
+  // ones, most first (ties keep their order; GrainStore::permute). One
+  // neighbour search serves both.
   void build_balanced(GrainStore& grains, const Box& box, double reach, double skin,
                       ContactTable history);
-  static constexpr std::size_t kBalanceWindow = 256;
+  // The windows hold the grains of a layer about kBalanceLayer mean
+  // diameters thick across the base (at a volume fraction of 0.6), as the
+  // nearest power of two from kMinBalanceWindow to kMaxBalanceWindow. The
+  // sort scatters a window's heights, and a grain's partners reach about a
+  // diameter up and down, so a window thicker than that makes every group
+  // read the whole of the windows on either side, where the threads' shares
+  // meet as well: on the demo's 10 x 10 base windows of 256 grains are 2.3
+  // d thick, and windows of 64 (0.58 d) made whole runs 0.85 to 0.90 times
+  // as long on 2 threads and 0.92 on 1 (bench/README.md, session 34). On
+  // bases of 20 x 20 d and more the window is kMaxBalanceWindow (0.6 d or
+  // thinner), as it always was: windows of 32 to 128 grains made the 40 x
+  // 30 slab 1.22 to 1.28 times slower (session 30). Depends only on the
+  // box and the grains' sizes, so a restart lays the store out the same.
+  static constexpr std::size_t kMinBalanceWindow = 32, kMaxBalanceWindow = 256;
+  static constexpr double kBalanceLayer = 0.6;
+  static std::size_t balance_window(const GrainStore& grains, const Box& box);
   // Puts each grain's slots smallest gap first now, as a build would
   // order them, without searching for new neighbours: a list that
   // lives long (FlowReference) keeps its touching slots in its first rows.
@@ -308,7 +323,7 @@ void NeighbourList::for_each_held(const GrainStore& grains, std::size_t first, s
 // The store's order: frozen grains first, then mobile grains by cell, ties
 // by id. The cells are the list's grid cut into kSortSlicesPerCell slices
 // by height: slices first, then y, then x. So a block of 256 consecutive
-// grains (a lane-balance window, and a thread's unit of work) is a thin
+// grains (a thread's unit of work, and up to a lane-balance window) is a thin
 // layer of the pile across the whole base (0.2 to 0.6 d on the benches'
 // chutes), the groups that follow each other read nearly the same
 // partners, and the threads' contiguous shares meet at one plane. With

@@ -267,6 +267,27 @@ TEST_CASE("store order: frozen grains first, then thin slices by height, each by
     if (key(order[k - 1]) == key(order[k])) CHECK(g.id[order[k - 1]] < g.id[order[k]]);
 }
 
+TEST_CASE("lane balance: the windows hold a layer about 0.6 diameters thick across the base") {
+  // Unit grains at rest on a base of lx x ly: a layer 0.6 d thick at volume
+  // fraction 0.6 holds 0.6 * 0.6 * lx * ly / (pi / 6) = 0.6875 lx ly grains;
+  // the window is the power of two nearest it (in log), from 32 to 256.
+  auto window = [](double lx, double ly, double radius) {
+    GrainStore g;
+    for (int k = 0; k < 40; ++k) g.add(k + 1, 0.1 * k, 0.0, 1.0 + k, radius, 1.0, false);
+    g.add(99, 0.0, 0.0, 0.0, 5.0, 1.0, true);  // a frozen grain's size does not count
+    return NeighbourList::balance_window(g, Box{lx, ly});
+  };
+  CHECK(window(10.0, 10.0, 0.5) == 64);    // the demo's base: 68.75 grains a layer
+  CHECK(window(20.0, 10.0, 0.5) == 128);   // 137.5
+  CHECK(window(40.0, 10.0, 0.5) == 256);   // 275: the benches' chutes, as before
+  CHECK(window(40.0, 30.0, 0.5) == 256);   // the slab: at most 256
+  CHECK(window(3.0, 3.0, 0.5) == 32);      // at least 32
+  CHECK(window(10.0, 10.0, 0.25) == 256);  // half the diameter: 4 times the grains a layer
+  CHECK(window(6.0, 6.0, 0.5) == 32);      // 24.75: nearer 32 than 16
+  CHECK(window(8.0, 8.0, 0.5) == 32);      // 44: nearer 32 than 64 (45.25 is the midpoint)
+  CHECK(window(8.2, 8.2, 0.5) == 64);      // 46.2
+}
+
 TEST_CASE("lane balance: a permutation within windows, most touching neighbours first, shallower groups") {
   // A dense random packing (overlapping grains): touching counts vary a lot.
   const Box box{12.0, 12.0};
@@ -296,7 +317,7 @@ TEST_CASE("lane balance: a permutation within windows, most touching neighbours 
   for (std::size_t i = 0; i < g.size(); ++i) index_before[g.id[i]] = i;
   NeighbourList list;
   list.build_balanced(g, box, reach, skin, ContactTable{});
-  const std::size_t window = NeighbourList::kBalanceWindow;
+  const std::size_t window = NeighbourList::balance_window(g, box);
   std::set<std::int64_t> ids;
   for (std::size_t k = 0; k < g.size(); ++k) {
     ids.insert(g.id[k]);
