@@ -122,12 +122,13 @@ class NeighbourList {
   // diameter up and down, so a window thicker than that makes every group
   // read the whole of the windows on either side, where the threads' shares
   // meet as well: on the demo's 10 x 10 base windows of 256 grains are 2.3
-  // d thick, and windows of 64 (0.58 d) made whole runs 0.85 to 0.90 times
-  // as long on 2 threads and 0.92 on 1 (bench/README.md, session 34). On
-  // bases of 20 x 20 d and more the window is kMaxBalanceWindow (0.6 d or
-  // thinner), as it always was: windows of 32 to 128 grains made the 40 x
-  // 30 slab 1.22 to 1.28 times slower (session 30). Depends only on the
-  // box and the grains' sizes, so a restart lays the store out the same.
+  // d thick, and windows of 64 (0.58 d) made whole runs 0.85 to 0.92 times
+  // as long on 2 threads and 0.92 to 0.98 on 1 (bench/README.md, session
+  // 34). On bases of 20 x 20 d and more the window is kMaxBalanceWindow
+  // (0.6 d or thinner), as it always was: windows of 32 to 128 grains made
+  // the 40 x 30 slab 1.22 to 1.28 times slower (session 30). Depends only
+  // on the box and the grains' sizes, so a restart lays the store out the
+  // same.
   static constexpr std::size_t kMinBalanceWindow = 32, kMaxBalanceWindow = 256;
   static constexpr double kBalanceLayer = 0.6;
   static std::size_t balance_window(const GrainStore& grains, const Box& box);

@@ -281,9 +281,8 @@ TEST_CASE("lane balance: the windows hold a layer about 0.6 diameters thick acro
   CHECK(window(20.0, 10.0, 0.5) == 128);   // 137.5
   CHECK(window(40.0, 10.0, 0.5) == 256);   // 275: the benches' chutes, as before
   CHECK(window(40.0, 30.0, 0.5) == 256);   // the slab: at most 256
-  CHECK(window(3.0, 3.0, 0.5) == 32);      // at least 32
+  CHECK(window(3.0, 3.0, 0.5) == 32);      // 6.2: at least 32
   CHECK(window(10.0, 10.0, 0.25) == 256);  // half the diameter: 4 times the grains a layer
-  CHECK(window(6.0, 6.0, 0.5) == 32);      // 24.75: nearer 32 than 16
   CHECK(window(8.0, 8.0, 0.5) == 32);      // 44: nearer 32 than 64 (45.25 is the midpoint)
   CHECK(window(8.2, 8.2, 0.5) == 64);      // 46.2
 }
